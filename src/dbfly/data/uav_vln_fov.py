@@ -1,0 +1,415 @@
+"""UAV-VLN-FOV on disk: episode reader and writer, frame images (PROTOCOL.md section 5).
+
+    ROOT/{train,test,unobject,unscene}/<Scene>/<uuid>/
+        mark.json, merged_data.json, log/%06d.json, frontcamera/ downcamera/ (PNG, RGB),
+        scene.json (procedural episodes: images are rendered lazily from it)
+    ROOT/meta/instruction.json, ROOT/meta/map_spawnarea_info.json
+
+Trajectory source: merged_data.json's ``trajectory_raw_detailed`` wins over log/*.json,
+because the released metric takes the expert path length L from it (and one file per
+episode reads far faster than hundreds). log/ is used only when merged_data.json is
+absent; when both exist and their frame counts differ the load report counts a
+``trajectory_length_mismatch`` warning.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence
+
+import numpy as np
+
+from dbfly.data.episode import DIRECTIONS, SPLITS, Episode
+from dbfly.data.errors import SKIP_REASONS, WARNING_KINDS, DatasetError, LoadReport, UnknownCueError
+from dbfly.data.instructions import parse_instruction
+from dbfly.data.spawnarea import (SpawnRecord, anchor_points, load_spawnareas, nearest_anchor,
+                                  spawnarea_rows, write_json_atomic)
+from dbfly.geometry import normalize_quaternion
+
+__all__ = [
+    "DatasetError", "UnknownCueError", "LoadReport", "SKIP_REASONS", "WARNING_KINDS", "EpisodeList",
+    "load_episodes", "read_trajectory", "write_episode", "write_meta", "load_frame_images",
+    "set_scene_renderer", "episode_dir",
+]
+
+MARK_FILE = "mark.json"
+MERGED_FILE = "merged_data.json"
+TRAJECTORY_KEY = "trajectory_raw_detailed"
+LOG_DIR = "log"
+FRONT_DIR = "frontcamera"
+DOWN_DIR = "downcamera"
+SCENE_FILE = "scene.json"
+META_DIR = "meta"
+INSTRUCTION_FILE = "instruction.json"
+SPAWN_FILE = "map_spawnarea_info.json"
+MIN_FRAMES = 2  # a sample needs a future frame (PROTOCOL.md section 2)
+
+SceneRenderer = Callable[[str, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+_scene_renderer: SceneRenderer | None = None
+
+
+class EpisodeList(list):
+    """list[Episode] that also carries the LoadReport of the load that made it."""
+
+    report: LoadReport
+
+
+# ---------------------------------------------------------------- reading files
+
+def _read_json(path: Path) -> Any:
+    try:
+        with open(path, encoding="utf-8") as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise DatasetError("file not found", path, "missing_file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetError(f"invalid or truncated JSON ({e})", path, "bad_json") from None
+
+
+def _vector(value: Any, n: int, what: str, path: Path) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        v = None
+    if v is None or v.shape != (n,):
+        raise DatasetError(f"{what} must be {n} numbers, got {value!r}", path, "bad_format")
+    return v
+
+
+def read_mark(ep_dir: Path) -> tuple[str, np.ndarray]:
+    """(object_name, target position) from mark.json."""
+    path = ep_dir / MARK_FILE
+    mark = _read_json(path)
+    try:
+        raw_pos = mark["target"]["position"]
+    except (KeyError, TypeError):
+        raise DatasetError("missing target.position", path, "bad_format") from None
+    pos = _vector(raw_pos, 3, "target.position", path)
+    if not np.all(np.isfinite(pos)):
+        raise DatasetError(f"non-finite target position {raw_pos!r}", path, "non_finite_target")
+    name = mark.get("object_name", "")
+    if not isinstance(name, str):
+        raise DatasetError(f"object_name must be a string, got {name!r}", path, "bad_format")
+    return name, pos
+
+
+def _frame_pose(frame: Any, i: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    if not isinstance(frame, dict) or "position" not in frame or "orientation" not in frame:
+        raise DatasetError(f"frame {i}: expected position and orientation", path, "bad_format")
+    return (_vector(frame["position"], 3, f"frame {i} position", path),
+            _vector(frame["orientation"], 4, f"frame {i} orientation", path))
+
+
+def _log_files(ep_dir: Path) -> list[Path]:
+    d = ep_dir / LOG_DIR
+    return sorted(d.glob("*.json")) if d.is_dir() else []
+
+
+def _read_log(files: Sequence[Path]) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[Path]]:
+    """Poses of log/*.json sorted by their "frame" field (file name when absent)."""
+    rows = []
+    for f in files:
+        d = _read_json(f)
+        try:
+            state = d["sensors"]["state"]
+        except (KeyError, TypeError):
+            raise DatasetError("missing sensors.state", f, "bad_format") from None
+        frame = d.get("frame", f.stem)
+        try:
+            frame = int(frame)
+        except (TypeError, ValueError):
+            raise DatasetError(f"frame index {frame!r} is not an integer", f, "bad_format") from None
+        rows.append((frame, _frame_pose(state, frame, f), f))
+    rows.sort(key=lambda r: r[0])
+    frames = [r[0] for r in rows]
+    if len(set(frames)) != len(frames):
+        raise DatasetError("duplicate frame indices in log/", files[0].parent, "bad_format")
+    return [r[1] for r in rows], [r[2] for r in rows]
+
+
+def check_trajectory(positions: np.ndarray, orientations: np.ndarray,
+                     paths: Sequence[Path] | Path | None = None) -> np.ndarray:
+    """Validate a trajectory; returns unit orientations. ``paths``: one file, or one per frame."""
+    def where(i: int) -> Path | None:
+        return paths[i] if isinstance(paths, (list, tuple)) else paths
+
+    pos = np.asarray(positions, dtype=np.float64)
+    ori = np.asarray(orientations, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3 or ori.shape != (len(pos), 4):
+        raise DatasetError(f"trajectory shapes {pos.shape}, {ori.shape}; expected (T,3), (T,4)",
+                           where(0) if len(pos) else None, "bad_format")
+    if len(pos) < MIN_FRAMES:
+        raise DatasetError(f"{len(pos)} frame(s); at least {MIN_FRAMES} are needed",
+                           where(0) if len(pos) else paths if not isinstance(paths, (list, tuple)) else None,
+                           "too_few_frames")
+    bad = ~(np.isfinite(pos).all(1) & np.isfinite(ori).all(1))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise DatasetError(f"frame {i}: non-finite pose {pos[i].tolist()} {ori[i].tolist()}", where(i),
+                           "non_finite_pose")
+    try:
+        return normalize_quaternion(ori)
+    except ValueError:
+        i = int(np.argmin(np.linalg.norm(ori, axis=1)))
+        raise DatasetError(f"frame {i}: orientation {ori[i].tolist()} has zero norm", where(i),
+                           "zero_quaternion") from None
+
+
+def read_trajectory(ep_dir: str | Path) -> tuple[np.ndarray, np.ndarray, str, int]:
+    """(positions (T,3), unit orientations (T,4) [x,y,z,w], source file name, number of log files)."""
+    ep_dir = Path(ep_dir)
+    merged, logs = ep_dir / MERGED_FILE, _log_files(ep_dir)
+    if merged.exists():
+        data = _read_json(merged)
+        if not isinstance(data, dict) or not isinstance(data.get(TRAJECTORY_KEY), list):
+            raise DatasetError(f"missing list {TRAJECTORY_KEY!r}", merged, "bad_format")
+        poses = [_frame_pose(fr, i, merged) for i, fr in enumerate(data[TRAJECTORY_KEY])]
+        paths: Sequence[Path] | Path = merged
+        source = MERGED_FILE
+    elif logs:
+        poses, paths = _read_log(logs)
+        source = LOG_DIR
+    else:
+        raise DatasetError(f"no trajectory: neither {MERGED_FILE} nor {LOG_DIR}/*.json", ep_dir, "missing_file")
+    pos = np.array([p for p, _ in poses], dtype=np.float64).reshape(-1, 3)
+    ori = np.array([q for _, q in poses], dtype=np.float64).reshape(-1, 4)
+    return pos, check_trajectory(pos, ori, paths), source, len(logs)
+
+
+# ---------------------------------------------------------------- loading a split
+
+def _listdirs(d: Path) -> list[str]:
+    return sorted(p.name for p in d.iterdir() if p.is_dir() and not p.name.startswith(".")) if d.is_dir() else []
+
+
+def _split_dir(root: Path, split: str) -> Path:
+    present = [s for s in _listdirs(root) if s != META_DIR]
+    if split not in SPLITS:
+        raise DatasetError(f"unknown split {split!r}; known splits: {', '.join(SPLITS)}; "
+                           f"present under {root}: {', '.join(present) or 'none'}", root, "missing_file")
+    d = root / split
+    if not d.is_dir():
+        raise DatasetError(f"split directory missing; splits present under {root}: {', '.join(present) or 'none'}",
+                           d, "missing_file")
+    return d
+
+
+def _load_meta(meta_dir: Path) -> tuple[dict[str, Any], dict[str, list[SpawnRecord]], dict[str, int]]:
+    """instruction.json is required; map_spawnarea_info.json is optional (targets then fall back)."""
+    instr_path = meta_dir / INSTRUCTION_FILE
+    instructions = _read_json(instr_path)
+    if not isinstance(instructions, dict):
+        raise DatasetError("expected an object {trajectory-uuid: instruction}", instr_path, "bad_format")
+    spawn_path = meta_dir / SPAWN_FILE
+    records, skipped = load_spawnareas(spawn_path) if spawn_path.exists() else ({}, {})
+    return instructions, records, skipped
+
+
+def _resolve(records: Sequence[SpawnRecord], anchors: np.ndarray, mark_pos: np.ndarray,
+             extras: dict, warnings: list[str]) -> np.ndarray:
+    """Metric target: the nearest spawn record's object position, else mark.json's (counted)."""
+    extras["mark_target_position"] = mark_pos
+    if len(records) == 0:
+        warnings.append("target_fallback")
+        return mark_pos.copy()
+    idx, dist = nearest_anchor(anchors, mark_pos)
+    rec = records[int(idx)]
+    extras.update(target_record_index=int(idx), target_match_distance=float(dist), target_asset=rec.asset)
+    return rec.object_position.copy()
+
+
+def _load_one(ep_dir: Path, split: str, scene: str, instructions: dict, instr_path: Path,
+              records: Sequence[SpawnRecord], anchors: np.ndarray) -> tuple[Episode, list[str]]:
+    warnings: list[str] = []
+    raw = instructions.get(ep_dir.name)
+    if not isinstance(raw, str) or not raw.strip():
+        raise DatasetError(f"no instruction for trajectory {ep_dir.name} (episode {ep_dir})", instr_path,
+                           "missing_instruction")
+    try:
+        parsed = parse_instruction(raw, path=instr_path)
+    except UnknownCueError as e:
+        raise UnknownCueError(f"trajectory {ep_dir.name}: {e.problem}", instr_path) from None
+    if not parsed.instruction:
+        raise DatasetError(f"trajectory {ep_dir.name}: instruction is only a cue: {raw!r}", instr_path,
+                           "missing_instruction")
+    if not parsed.cue_found:
+        warnings.append("no_cue")
+    object_name, mark_pos = read_mark(ep_dir)
+    positions, orientations, source, n_logs = read_trajectory(ep_dir)
+    if source == MERGED_FILE and n_logs and n_logs != len(positions):
+        warnings.append("trajectory_length_mismatch")
+    extras: dict[str, Any] = {"trajectory_source": source, "cue_found": parsed.cue_found}
+    for key, name in (("front_dir", FRONT_DIR), ("down_dir", DOWN_DIR)):
+        if (ep_dir / name).is_dir():
+            extras[key] = str(ep_dir / name)
+    if (ep_dir / SCENE_FILE).is_file():
+        extras["scene_path"] = str(ep_dir / SCENE_FILE)
+    target = _resolve(records, anchors, mark_pos, extras, warnings)
+    ep = Episode(id=ep_dir.name, split=split, scene=scene, raw_instruction=raw, instruction=parsed.instruction,
+                 prior=parsed.prior, target_position=target, positions=positions, orientations=orientations,
+                 object_name=object_name, root=str(ep_dir), extras=extras)
+    return ep, warnings
+
+
+def load_episodes(root: str | Path, split: str, *, skip_invalid: bool = False, meta_dir: str | Path | None = None,
+                  report: LoadReport | None = None, scenes: Iterable[str] | None = None) -> EpisodeList:
+    """Episodes of one split, sorted by scene then id; ``.report`` holds the LoadReport.
+
+    A corrupt episode raises DatasetError naming its file; with ``skip_invalid`` it is
+    skipped and counted by reason instead. Problems with the split or the meta files
+    are always raised.
+    """
+    root = Path(root)
+    report = report if report is not None else LoadReport()
+    split_dir = _split_dir(root, split)
+    meta = Path(meta_dir) if meta_dir is not None else root / META_DIR
+    instructions, spawn, spawn_skipped = _load_meta(meta)
+    report.splits.append(split)
+    report.spawn_records_skipped.update(spawn_skipped)
+    present = _listdirs(split_dir)
+    wanted = present if scenes is None else sorted(set(scenes))
+    missing = [s for s in wanted if s not in present]
+    if missing:
+        raise DatasetError(f"scene(s) {', '.join(missing)} not in split; present: {', '.join(present) or 'none'}",
+                           split_dir, "missing_file")
+    out = EpisodeList()
+    for scene in wanted:
+        records = spawn.get(scene, [])
+        anchors = anchor_points(records)
+        for ep_id in _listdirs(split_dir / scene):
+            try:
+                ep, warnings = _load_one(split_dir / scene / ep_id, split, scene, instructions,
+                                         meta / INSTRUCTION_FILE, records, anchors)
+            except DatasetError as e:
+                if not skip_invalid:
+                    raise
+                report.skip(e)
+                continue
+            for w in warnings:
+                report.warn(w)
+            out.append(ep)
+    report.loaded += len(out)
+    out.report = report
+    return out
+
+
+# ---------------------------------------------------------------- frame images
+
+def set_scene_renderer(fn: SceneRenderer | None) -> SceneRenderer | None:
+    """Register fn(scene_path, position, orientation_xyzw) -> (front, down); returns the previous one."""
+    global _scene_renderer
+    previous, _scene_renderer = _scene_renderer, fn
+    return previous
+
+
+def _read_png(path: Path) -> np.ndarray:
+    from PIL import Image  # imported here: only image access needs Pillow
+
+    if not path.is_file():
+        raise DatasetError("image not found", path, "missing_file")
+    with Image.open(path) as im:
+        return np.asarray(im.convert("RGB"), dtype=np.uint8)
+
+
+def load_frame_images(episode: Episode, t: int) -> tuple[np.ndarray, np.ndarray]:
+    """(front, down) RGB uint8 of frame t: the PNGs when present, else the scene renderer."""
+    if not 0 <= t < episode.num_frames:
+        raise IndexError(f"frame {t} out of range for episode {episode.id} with {episode.num_frames} frames")
+    ex = episode.extras
+    if "front_dir" in ex and "down_dir" in ex:
+        name = f"{t:06d}.png"
+        return _read_png(Path(ex["front_dir"]) / name), _read_png(Path(ex["down_dir"]) / name)
+    if "scene_path" in ex:
+        if _scene_renderer is None:
+            raise DatasetError("episode images must be rendered from scene.json but no renderer is registered "
+                               "(dbfly.data.uav_vln_fov.set_scene_renderer)", ex["scene_path"], "missing_file")
+        return _scene_renderer(ex["scene_path"], episode.positions[t], episode.orientations[t])
+    raise DatasetError(f"episode {episode.id} has neither {FRONT_DIR}/ and {DOWN_DIR}/ images nor {SCENE_FILE}",
+                       episode.root, "missing_file")
+
+
+# ---------------------------------------------------------------- writing
+
+def episode_dir(root: str | Path, split: str, scene: str, episode_id: str) -> Path:
+    for what, name in (("split", split), ("scene", scene), ("id", episode_id)):
+        if not name or "/" in name or "\\" in name or name.startswith("."):
+            raise ValueError(f"episode {what} {name!r} is not a valid directory name")
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; expected one of {SPLITS}")
+    return Path(root) / split / scene / episode_id
+
+
+def _clear(d: Path, pattern: str) -> None:
+    # Stale frames from an earlier, longer write would otherwise be read as part of this one.
+    for f in d.glob(pattern):
+        f.unlink()
+
+
+def _write_images(ep: Path, images: Sequence[tuple[np.ndarray, np.ndarray]], n_frames: int) -> None:
+    from PIL import Image
+
+    if len(images) != n_frames:
+        raise ValueError(f"{len(images)} image pairs for {n_frames} frames")
+    for name in (FRONT_DIR, DOWN_DIR):
+        (ep / name).mkdir(exist_ok=True)
+        _clear(ep / name, "*.png")
+    for t, pair in enumerate(images):
+        for name, img in zip((FRONT_DIR, DOWN_DIR), pair):
+            img = np.asarray(img)
+            if img.dtype != np.uint8 or img.ndim != 3 or img.shape[2] != 3:
+                raise ValueError(f"frame {t} {name}: expected (H,W,3) uint8 RGB, got {img.dtype} {img.shape}")
+            Image.fromarray(img, "RGB").save(ep / name / f"{t:06d}.png")
+
+
+def write_episode(root: str | Path, episode: Episode, *, images: Sequence[tuple[np.ndarray, np.ndarray]] | None = None,
+                  scene_json: dict | None = None, write_log: bool = True, mark_position=None) -> Path:
+    """Write one episode directory; returns it. The instruction goes to meta (write_meta).
+
+    mark.json's target is ``mark_position`` when given, else extras["mark_target_position"]
+    (set by the reader), else the episode's target position.
+    """
+    if episode.prior not in DIRECTIONS:
+        raise ValueError(f"unknown prior {episode.prior!r}; expected one of {DIRECTIONS}")
+    ori = check_trajectory(episode.positions, episode.orientations)
+    pos = np.asarray(episode.positions, dtype=np.float64)
+    if mark_position is None:
+        mark_position = episode.extras.get("mark_target_position", episode.target_position)
+    mark = _vector(mark_position, 3, "mark position", Path(episode.id))
+    if not np.all(np.isfinite(mark)) or not np.all(np.isfinite(episode.target_position)):
+        raise ValueError(f"episode {episode.id}: non-finite target position")
+    ep = episode_dir(root, episode.split, episode.scene, episode.id)
+    ep.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(ep / MARK_FILE, {"object_name": episode.object_name, "target": {"position": mark.tolist()}})
+    frames = [{"position": p, "orientation": q} for p, q in zip(pos.tolist(), ori.tolist())]
+    write_json_atomic(ep / MERGED_FILE, {TRAJECTORY_KEY: frames})
+    if write_log:
+        (ep / LOG_DIR).mkdir(exist_ok=True)
+        _clear(ep / LOG_DIR, "*.json")
+        zeros = [0.0, 0.0, 0.0]
+        for i, fr in enumerate(frames):
+            state = {**fr, "linear_velocity": zeros, "angular_velocity": zeros}
+            imu = {"orientation": fr["orientation"], "angular_velocity": zeros, "linear_acceleration": zeros}
+            with open(ep / LOG_DIR / f"{i:06d}.json", "w", encoding="utf-8") as f:
+                json.dump({"frame": i, "sensors": {"state": state, "imu": imu}}, f)
+    if images is not None:
+        _write_images(ep, images, len(pos))
+    if scene_json is not None:
+        write_json_atomic(ep / SCENE_FILE, scene_json)
+    return ep
+
+
+def write_meta(root: str | Path, instructions: dict[str, str],
+               spawnareas: dict[str, Sequence[SpawnRecord]] | None = None, *,
+               meta_dir: str | Path | None = None) -> Path:
+    """Merge into meta/instruction.json (by id) and map_spawnarea_info.json (by scene); returns meta dir."""
+    meta = Path(meta_dir) if meta_dir is not None else Path(root) / META_DIR
+    instr_path, spawn_path = meta / INSTRUCTION_FILE, meta / SPAWN_FILE
+    merged = _read_json(instr_path) if instr_path.exists() else {}
+    merged.update(instructions)
+    write_json_atomic(instr_path, merged)
+    if spawnareas is not None:
+        # Existing scenes keep their raw rows (short records included); given scenes are replaced.
+        rows = _read_json(spawn_path) if spawn_path.exists() else {}
+        rows.update(spawnarea_rows(spawnareas))
+        write_json_atomic(spawn_path, rows)
+    return meta
