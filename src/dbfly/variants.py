@@ -62,3 +62,10 @@ def get_variant(name: "str | Variant | None") -> Variant:
         return VARIANTS[name]
     except KeyError:
         raise ValueError(f"unknown variant {name!r}; known: {sorted(VARIANTS)}") from None
+
+
+def variant_from_config(cfg) -> Variant:
+    """A Variant from a `variant=` config group node (conf/variant/*.yaml)."""
+    d = dict(cfg)
+    d["fields"] = tuple(d.get("fields") or ())
+    return Variant(**d)

@@ -66,7 +66,7 @@ def _read_json(path: Path) -> Any:
         raise DatasetError(f"invalid or truncated JSON ({e})", path, "bad_json") from None
 
 
-def _vector(value: Any, n: int, what: str, path: Path) -> np.ndarray:
+def _vector(value: Any, n: int, what: str, path: Path | None) -> np.ndarray:
     try:
         v = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
@@ -131,17 +131,17 @@ def check_trajectory(positions: np.ndarray, orientations: np.ndarray,
                      paths: Sequence[Path] | Path | None = None) -> np.ndarray:
     """Validate a trajectory; returns unit orientations. ``paths``: one file, or one per frame."""
     def where(i: int) -> Path | None:
-        return paths[i] if isinstance(paths, (list, tuple)) else paths
+        if isinstance(paths, (list, tuple)):
+            return paths[i] if i < len(paths) else None
+        return paths
 
     pos = np.asarray(positions, dtype=np.float64)
     ori = np.asarray(orientations, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] != 3 or ori.shape != (len(pos), 4):
-        raise DatasetError(f"trajectory shapes {pos.shape}, {ori.shape}; expected (T,3), (T,4)",
-                           where(0) if len(pos) else None, "bad_format")
+        raise DatasetError(f"trajectory shapes {pos.shape}, {ori.shape}; expected (T,3), (T,4)", where(0),
+                           "bad_format")
     if len(pos) < MIN_FRAMES:
-        raise DatasetError(f"{len(pos)} frame(s); at least {MIN_FRAMES} are needed",
-                           where(0) if len(pos) else paths if not isinstance(paths, (list, tuple)) else None,
-                           "too_few_frames")
+        raise DatasetError(f"{len(pos)} frame(s); at least {MIN_FRAMES} are needed", where(0), "too_few_frames")
     bad = ~(np.isfinite(pos).all(1) & np.isfinite(ori).all(1))
     if bad.any():
         i = int(np.argmax(bad))
@@ -374,7 +374,7 @@ def write_episode(root: str | Path, episode: Episode, *, images: Sequence[tuple[
     pos = np.asarray(episode.positions, dtype=np.float64)
     if mark_position is None:
         mark_position = episode.extras.get("mark_target_position", episode.target_position)
-    mark = _vector(mark_position, 3, "mark position", Path(episode.id))
+    mark = _vector(mark_position, 3, f"episode {episode.id}: mark position", None)
     if not np.all(np.isfinite(mark)) or not np.all(np.isfinite(episode.target_position)):
         raise ValueError(f"episode {episode.id}: non-finite target position")
     ep = episode_dir(root, episode.split, episode.scene, episode.id)
@@ -405,11 +405,15 @@ def write_meta(root: str | Path, instructions: dict[str, str],
     meta = Path(meta_dir) if meta_dir is not None else Path(root) / META_DIR
     instr_path, spawn_path = meta / INSTRUCTION_FILE, meta / SPAWN_FILE
     merged = _read_json(instr_path) if instr_path.exists() else {}
+    if not isinstance(merged, dict):
+        raise DatasetError("expected an object {trajectory-uuid: instruction}", instr_path, "bad_format")
     merged.update(instructions)
     write_json_atomic(instr_path, merged)
     if spawnareas is not None:
         # Existing scenes keep their raw rows (short records included); given scenes are replaced.
         rows = _read_json(spawn_path) if spawn_path.exists() else {}
+        if not isinstance(rows, dict):
+            raise DatasetError("expected an object {scene: [record, ...]}", spawn_path, "bad_format")
         rows.update(spawnarea_rows(spawnareas))
         write_json_atomic(spawn_path, rows)
     return meta

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from dbfly.variants import get_variant
+
 # Vocabularies, in the paper's order (appendix A.3 prompt boxes). DIRECTIONS equals
 # dbfly.data.episode.DIRECTIONS; it is repeated here so that policy does not import data.
 DIRECTIONS: tuple[str, ...] = ("front_left", "front", "front_right", "down")
@@ -120,8 +122,6 @@ class Decision:
         """
         stop: bool | None = False
         if variant is not None:
-            from dbfly.variants import get_variant
-
             if not get_variant(variant).has("stop"):
                 stop = None
         return cls(

@@ -1,0 +1,14 @@
+# The demo benchmark: fast on a 2-core laptop.
+name: small
+seed: 0
+splits: {train: 400, test: 50, unobject: 50, unscene: 50}
+scenes_per_style: 2  # seen styles for train/test/unobject; the unseen style for unscene
+unseen_style: waterfront
+unseen_categories: [horse, tent, bus, bench]
+prior_shares: {front: 0.68, down: 0.13, front_right: 0.11, front_left: 0.08}
+start_distance: [20.0, 90.0]  # m from the target
+start_altitude: [5.0, 40.0]  # m above ground
+distractors: [2, 4]
+image_size: 128
+workers: 2  # processes for generation
+write_log: true  # also write log/%06d.json per frame, as the real layout has

@@ -1,0 +1,29 @@
+# Root config of every dbfly console script (`dbfly-data`, later dbfly-train / dbfly-eval).
+defaults:
+  - paths: default
+  - data: procedural
+  - benchmark: small
+  - deliberation: paper
+  - variant: full
+  - _self_
+
+seed: 42
+command: null  # set by the console script's first argument (e.g. `dbfly-data stats`)
+format: llamafactory  # export format
+decimals: 4  # answer serialisation
+stats:
+  splits: present  # every split directory under data.root; or all, or a comma list
+preview:
+  split: train
+  episode: 0  # index in the split, or an episode id
+  frames: 8  # frames along the expert path on the contact sheet
+  size: 128
+
+hydra:
+  run:
+    dir: ${paths.output_dir}/${hydra:job.name}/${command}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${paths.output_dir}/multirun/${hydra:job.name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:job.num}
+  job:
+    chdir: false

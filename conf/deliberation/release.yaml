@@ -1,0 +1,3 @@
+# What the released checkpoint was evaluated with: corridor and direction split in degrees.
+preset: release
+overrides: {}

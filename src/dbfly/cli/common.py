@@ -1,0 +1,43 @@
+"""Shared plumbing of the console scripts (each a Hydra app over conf/config.yaml)."""
+from __future__ import annotations
+
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "conf")
+log = logging.getLogger("dbfly")
+
+
+def split_command(argv: list[str], commands: tuple[str, ...], prog: str) -> tuple[str | None, list[str]]:
+    """`prog CMD overrides...` -> (CMD, overrides); Hydra's own flags pass through."""
+    args = argv[1:]
+    if args and not args[0].startswith("-") and "=" not in args[0]:
+        cmd = args.pop(0)
+        if cmd not in commands:
+            sys.exit(f"{prog}: unknown command {cmd!r}; expected one of: {', '.join(commands)}")
+        return cmd, args
+    return None, args
+
+
+def run_hydra(task: Callable, argv_rest: list[str], prog: str, extra_overrides: list[str]) -> Any:
+    """Run ``task(cfg)`` as a Hydra app named ``prog`` with the given overrides."""
+    import hydra
+
+    sys.argv = [prog] + argv_rest + extra_overrides
+    app = hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")(task)
+    return app()
+
+
+def run_dir() -> Path:
+    from hydra.core.hydra_config import HydraConfig
+
+    return Path(HydraConfig.get().runtime.output_dir)
+
+
+def write_json(path: Path, obj: Any) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(obj, indent=2, default=str))
+    return path
