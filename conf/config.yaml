@@ -27,3 +27,5 @@ hydra:
     subdir: ${hydra:job.num}
   job:
     chdir: false
+bench:
+  suites: [labelling, render, generate]

@@ -23,16 +23,20 @@ def target_direction(r_body: np.ndarray, th: Thresholds) -> np.ndarray:
 
 
 def motion_features(w: np.ndarray) -> dict[str, np.ndarray]:
-    """eq. 6 and 10 over waypoints w (...,K,3): theta, mu, increments' magnitudes, kappa."""
-    dw = np.diff(w, axis=-2, prepend=np.zeros_like(w[..., :1, :]))  # w_0 = 0
-    m = np.linalg.norm(dw, axis=-1)
-    wk = w[..., -1, :]
+    """eq. 6 and 10 from waypoint components w (3,K,N): theta, mu, increments' magnitudes
+    m (K,N), kappa. Samples on the last axis so that every product runs over long rows."""
+    K = w.shape[1]
+    dw = np.empty_like(w)
+    dw[:, 0] = w[:, 0]
+    np.subtract(w[:, 1:], w[:, :-1], out=dw[:, 1:])  # dw_k = w_k - w_{k-1}, w_0 = 0
+    m = np.sqrt(dw[0] * dw[0] + dw[1] * dw[1] + dw[2] * dw[2])  # eq. 10
+    dK = w[:, -1].T  # (N,3)
     return {
-        "dK": wk,
-        "theta": np.arctan2(wk[..., 1], wk[..., 0]),  # eq. 6
-        "mu": wk / w.shape[-2],  # eq. 6: mean increment telescopes to w_K / K
-        "m": m,  # eq. 10
-        "kappa": m[..., 0] - m[..., -1],  # eq. 10
+        "dK": dK,
+        "theta": np.arctan2(dK[:, 1], dK[:, 0]),  # eq. 6
+        "mu": dK / K,  # eq. 6: the mean increment telescopes to w_K / K
+        "m": m,
+        "kappa": m[0] - m[-1],  # eq. 10
     }
 
 

@@ -6,7 +6,6 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-from ..geometry import quat_to_matrix
 from ..variants import Variant, get_variant
 from . import vocab
 from .corridor import corridor_state
@@ -31,7 +30,7 @@ class Labels:
 
     episode_index: np.ndarray  # (N,) index into the labelled episode list
     t: np.ndarray  # (N,) frame index within its episode
-    waypoints_body: np.ndarray  # (N,K,3)
+    waypoints_components: np.ndarray  # (3,K,N): x, y, z rows (see waypoints_body)
     corridor_state: np.ndarray
     target_direction: np.ndarray
     action: np.ndarray
@@ -47,6 +46,11 @@ class Labels:
 
     def __len__(self) -> int:
         return int(len(self.t))
+
+    @property
+    def waypoints_body(self) -> np.ndarray:
+        """(N,K,3) body-frame waypoints (a view of the component rows)."""
+        return self.waypoints_components.transpose(2, 1, 0)
 
     @property
     def kept(self) -> np.ndarray:
@@ -80,10 +84,37 @@ class Labels:
         return vocab.decode(getattr(self, column), _COLUMNS_NAMED[column])
 
 
+def _rotation_rows(q: np.ndarray) -> np.ndarray:
+    """Body->world rotations of unit quaternions [x,y,z,w] as a (3,3,M) array of components
+    (structure of arrays: every later product runs over contiguous rows)."""
+    x, y, z, w = np.ascontiguousarray(q.T)
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    if not np.all(np.isfinite(n)) or np.any(n < 1e-9):
+        raise ValueError("an orientation has zero norm or non-finite components")
+    x, y, z, w = x / n, y / n, z / n, w / n
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _to_body(R: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """R^T d as components (3,...,n) for R (3,3,n) and d (3,...,n); n last keeps rows long."""
+    ext = (None,) * (d.ndim - 2) + (slice(None),)
+    out = np.empty_like(d)
+    tmp = np.empty_like(d[0])
+    for i in range(3):
+        np.multiply(d[0], R[0, i][ext], out=out[i])
+        out[i] += np.multiply(d[1], R[1, i][ext], out=tmp)
+        out[i] += np.multiply(d[2], R[2, i][ext], out=tmp)
+    return out
+
+
 def _future_indices(starts: np.ndarray, ends: np.ndarray, frame: np.ndarray, ep: np.ndarray, K: int, stride: int) -> np.ndarray:
     # min(t + k*stride, T-1) in flat indices: future frames past the end repeat the final pose
-    k = np.arange(1, K + 1) * stride
-    return np.minimum(frame[:, None] + k[None, :], (ends[ep] - 1)[:, None])
+    k = np.arange(1, K + 1)[:, None] * stride
+    return np.minimum(frame[None, :] + k, (ends[ep] - 1)[None, :])  # (K, n)
 
 
 def label_arrays(positions: np.ndarray, orientations: np.ndarray, lengths: np.ndarray, targets: np.ndarray,
@@ -101,20 +132,26 @@ def label_arrays(positions: np.ndarray, orientations: np.ndarray, lengths: np.nd
     is_sample[ends - 1] = False
     frame = np.flatnonzero(is_sample)
     ep = ep_of_frame[frame]
-    R = quat_to_matrix(orientations)  # (M,3,3) body->world
-    Rt = R[frame]
-    p = positions[frame]
+    R_all = _rotation_rows(orientations)
+    Rt = R_all[:, :, frame]
+    P = np.ascontiguousarray(positions.T)  # (3,M)
+    p = P[:, frame]
     fut = _future_indices(starts, ends, frame, ep, th.K, th.stride)
-    w = np.einsum("nji,nkj->nki", Rt, positions[fut] - p[:, None, :])  # w_k = R_t^T (p_{t+k} - p_t)
+    d = P[:, fut]
+    d -= p[:, None, :]
+    w = _to_body(Rt, d)  # w_k = R_t^T (p_{t+k} - p_t), components (3,K,n)
     feats = motion_features(w)
 
-    p_tilde = np.einsum("nji,nj->ni", R[starts[ep]], p - positions[starts[ep]])  # R_0^T (p_t - p_0)
+    s0 = starts[ep]
+    p_tilde = _to_body(R_all[:, :, s0], p - P[:, s0]).T  # R_0^T (p_t - p_0)
     prior = priors[ep]
     corridor = corridor_state(p_tilde, prior, th)
-    r_body = np.einsum("nji,nj->ni", Rt, targets[ep] - p)
+    tg = np.ascontiguousarray(targets.T)[:, ep]
+    r_body = _to_body(Rt, tg - p).T
     direction = target_direction(r_body, th)
 
-    d_tar_K = np.linalg.norm(positions[fut[:, -1]] - targets[ep], axis=-1)
+    last = fut[-1]
+    d_tar_K = np.sqrt(sum((P[i][last] - tg[i]) ** 2 for i in range(3)))
     b_prox = proximity_evidence(d_tar_K, th)
     b_conv = convergence_evidence(feats["m"], feats["kappa"], th)
     stop = stop_label(b_prox, b_conv, variant.stop_label or "convergence")
@@ -123,9 +160,9 @@ def label_arrays(positions: np.ndarray, orientations: np.ndarray, lengths: np.nd
                                             feats["dK"][:, 1], th, use_corridor=variant.corridor)
     excluded = _applicable_exclusions(excluded, variant)
     return Labels(
-        episode_index=ep, t=frame - starts[ep], waypoints_body=w, corridor_state=corridor,
+        episode_index=ep, t=frame - starts[ep], waypoints_components=w, corridor_state=corridor,
         target_direction=direction, action=action, diagnosis=diagnosis, stop=stop, b_prox=b_prox,
-        b_conv=b_conv, kappa=feats["kappa"], m_K=feats["m"][:, -1], d_tar_K=d_tar_K, excluded=excluded,
+        b_conv=b_conv, kappa=feats["kappa"], m_K=feats["m"][-1], d_tar_K=d_tar_K, excluded=excluded,
     )
 
 

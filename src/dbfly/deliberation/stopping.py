@@ -13,7 +13,7 @@ def proximity_evidence(d_tar_K: np.ndarray, th: Thresholds) -> np.ndarray:
 
 def convergence_evidence(m: np.ndarray, kappa: np.ndarray, th: Thresholds) -> np.ndarray:
     # eq. 11: b_conv = 1[m_K < eps_m and kappa > eps_kappa]
-    return (m[..., -1] < th.eps_m) & (kappa > th.eps_kappa)
+    return (m[-1] < th.eps_m) & (kappa > th.eps_kappa)  # m: (K, N)
 
 
 def stop_label(b_prox: np.ndarray, b_conv: np.ndarray, mode: str = "convergence") -> np.ndarray:

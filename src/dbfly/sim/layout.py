@@ -121,7 +121,7 @@ def _city(b: _Builder, e: float) -> None:
             u = rng.random()
             if u < 0.16:  # plaza
                 b.region((x0, y0, x1, y1), "grass")
-                b.trees_in((x0 + 3, y0 + 3, x1 - 3, y1 - 3), int(rng.integers(3, 9)))
+                b.trees_in((x0 + 3, y0 + 3, x1 - 3, y1 - 3), int(rng.integers(3, 9)), avoid_water=False)
             elif u < 0.32:  # parking lot with stall lines
                 b.region((x0, y0, x1, y1), "road", (82, 82, 86))
                 for s in np.arange(x0 + 2, x1 - 2, 2.7):

@@ -1,0 +1,41 @@
+"""`dbfly-bench`: performance benchmarks (ratios side by side in one run, never timed tests).
+
+    dbfly-bench                       # every suite
+    dbfly-bench bench.suites=[labelling,render]
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from omegaconf import DictConfig
+
+from .common import run_dir, run_hydra, write_json
+
+SUITES = ("labelling", "render", "generate")
+
+
+def task(cfg: DictConfig):
+    from ..bench import data_bench
+
+    suites = list(cfg.bench.suites)
+    bad = [s for s in suites if s not in SUITES]
+    if bad:
+        sys.exit(f"dbfly-bench: unknown suites {bad}; known: {SUITES}")
+    results = {}
+    for s in suites:
+        print(f"running {s} ...", flush=True)
+        results[s] = {"labelling": data_bench.bench_labelling, "render": data_bench.bench_render,
+                      "generate": data_bench.bench_generate}[s]()
+        print(json.dumps(results[s], indent=2), flush=True)
+    path = write_json(run_dir() / "bench.json", results)
+    print(f"results written to {path}")
+    return results
+
+
+def main() -> None:
+    run_hydra(task, sys.argv[1:], "dbfly-bench", ["command=bench"])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,45 @@
+"""Serving procedural episodes' images from their scene.json (lazy rendering)."""
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from .world import World
+
+
+@lru_cache(maxsize=64)
+def load_scene(scene_path: str) -> tuple[World, dict]:
+    """(world, metadata) of a scene.json; cached since every frame of an episode shares it."""
+    d = json.loads(Path(scene_path).read_text())
+    meta = {k: d.pop(k) for k in ("target_object_id", "scene_name") if k in d}
+    return World.from_dict(d), meta
+
+
+def scene_renderer(size: int = 128):
+    """fn(scene_path, position, orientation_xyzw) -> (front, down) RGB uint8, for the reader."""
+    from .render import render_views
+
+    def render(scene_path, position, orientation_xyzw):
+        world, _ = load_scene(str(scene_path))
+        front, down = render_views(world, np.asarray(position, float), np.asarray(orientation_xyzw, float), size=size)
+        return front.rgb, down.rgb
+
+    return render
+
+
+def start_visibility(episode, size: int = 128) -> bool | None:
+    """Is the target's object mask in the start front or down view? None without a scene."""
+    from .render import render_views
+
+    path = episode.extras.get("scene_path")
+    if not path:
+        return None
+    world, meta = load_scene(str(path))
+    oid = meta.get("target_object_id")
+    if oid is None:
+        return None
+    front, down = render_views(world, episode.positions[0], episode.orientations[0], size=size)
+    return bool(np.any(front.object_id == oid) or np.any(down.object_id == oid))
