@@ -67,8 +67,8 @@ def bench_render(n: int = 100, size: int = 128) -> dict:
     rng = np.random.default_rng(0)
     poses = [(np.r_[rng.uniform(-60, 60, 2), -rng.uniform(5, 40)], yaw_to_quat(rng.uniform(-math.pi, math.pi)))
              for _ in range(n)]
-    render_views(world, *poses[0], size=size)  # warm caches
-    t = _best_of(lambda: [render_views(world, p, q, size=size) for p, q in poses], 2)
+    render_views(world, poses[0], size=size)  # warm caches
+    t = _best_of(lambda: [render_views(world, pq, size=size) for pq in poses], 2)
     out = {"size": size, "numpy_obs_per_s": n / t, "target_numpy": 100}
     try:
         from ..sim.render_gl import GLRenderer, renderer_available

@@ -30,6 +30,7 @@ from .world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, make_w
 SEEN_STYLES_DEFAULT = tuple(s for s in STYLES if s != "waterfront")
 PRIOR_AZIMUTH = {"front": (-25.0, 25.0), "front_left": (-42.0, -32.0), "front_right": (32.0, 42.0)}  # degrees
 WORLD_EXTENT = 160.0
+SPLIT_ORDER = ("train", "test", "unobject", "unscene")
 
 
 class GenerationError(RuntimeError):
@@ -73,10 +74,21 @@ def base_world(spec: SceneSpec) -> World:
     return World.from_dict(_SCENE_CACHE[spec])
 
 
-def sample_prior(shares: dict, rng: np.random.Generator) -> str:
+def split_priors(shares: dict, n: int, seed: int, split: str) -> list[str]:
+    """Priors of a split's n episodes in the given shares (largest remainder), shuffled.
+
+    Quotas rather than independent draws so that even a 50-episode split matches the real
+    test set's distribution."""
     names = list(shares)
-    p = np.array([float(shares[n]) for n in names])
-    return names[int(rng.choice(len(names), p=p / p.sum()))]
+    p = np.array([float(shares[k]) for k in names])
+    if np.any(p < 0) or p.sum() <= 0:
+        raise ValueError(f"prior_shares must be non-negative with a positive sum, got {dict(shares)}")
+    quota = p / p.sum() * n
+    counts = np.floor(quota).astype(int)
+    counts[np.argsort(-(quota - counts), kind="stable")[: n - counts.sum()]] += 1
+    priors = [k for k, c in zip(names, counts) for _ in range(c)]
+    np.random.default_rng([seed, SPLIT_ORDER.index(split), 7]).shuffle(priors)
+    return priors
 
 
 def sample_start(target: np.ndarray, prior: str, cfg: dict, rng: np.random.Generator) -> tuple[np.ndarray, float]:
@@ -109,7 +121,7 @@ def target_visible(world: World, pose_pos: np.ndarray, pose_yaw: float, oid: int
     """Target pixels in the (front, down) views."""
     from .render import render_views
 
-    front, down = render_views(world, pose_pos, yaw_to_quat(pose_yaw), size=size)
+    front, down = render_views(world, (pose_pos, yaw_to_quat(pose_yaw)), size=size)
     return int(np.sum(front.object_id == oid)), int(np.sum(down.object_id == oid))
 
 
@@ -117,13 +129,12 @@ def _category_phrase(category: str, colour: str) -> str:
     return f"{colour} {category}"
 
 
-def make_episode(split: str, index: int, cfg: dict, specs: list[SceneSpec], categories: list[str],
+def make_episode(split: str, index: int, prior_wanted: str, cfg: dict, specs: list[SceneSpec], categories: list[str],
                  retries: Counter, max_tries: int = 60) -> tuple[Episode, dict, SpawnRecord]:
     """One episode, deterministic in (seed, split, index); failed draws are retried and counted."""
     from .expert import ExpertPlanningError, plan_expert
 
-    rng = np.random.default_rng([int(cfg["seed"]), ("train", "test", "unobject", "unscene").index(split), index])
-    prior_wanted = sample_prior(cfg["prior_shares"], rng)
+    rng = np.random.default_rng([int(cfg["seed"]), SPLIT_ORDER.index(split), index])
     for _ in range(max_tries):
         spec = specs[int(rng.integers(len(specs)))]
         world = base_world(spec)
@@ -185,11 +196,11 @@ def _add_distractors(world, cat, colour, target, categories, cfg, rng):
 
 
 def _job(args):
-    split, index, cfg, root = args
+    split, index, prior, cfg, root = args
     specs = scene_specs(cfg)[split]
     cats = split_categories(cfg)[split]
     retries: Counter = Counter()
-    ep, scene, record = make_episode(split, index, cfg, specs, cats, retries)
+    ep, scene, record = make_episode(split, index, prior, cfg, specs, cats, retries)
     write_episode(root, ep, scene_json=scene, write_log=bool(cfg.get("write_log", True)))
     return ep.id, ep.scene, ep.raw_instruction, record, retries, ep.prior, len(ep.positions)
 
@@ -216,7 +227,11 @@ def generate_benchmark(cfg: Any, root: str | Path, overwrite: bool = True) -> di
             shutil.rmtree(root / split, ignore_errors=True)
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    jobs = [(split, i, cfg, str(root)) for split, n in cfg["splits"].items() for i in range(int(n))]
+    unknown = sorted(set(cfg["splits"]) - set(SPLIT_ORDER))
+    if unknown:
+        raise ValueError(f"unknown splits {unknown} in benchmark config; expected {SPLIT_ORDER}")
+    jobs = [(split, i, prior, cfg, str(root)) for split, n in cfg["splits"].items()
+            for i, prior in enumerate(split_priors(cfg["prior_shares"], int(n), int(cfg["seed"]), split))]
     workers = max(1, int(cfg.get("workers", 1)))
     if workers > 1:
         import multiprocessing as mp
@@ -228,7 +243,7 @@ def generate_benchmark(cfg: Any, root: str | Path, overwrite: bool = True) -> di
     instructions, spawn, retries = {}, {}, Counter()
     priors: dict[str, Counter] = {}
     frames = []
-    for (split, _, _, _), (ep_id, scene, raw, record, r, prior, n) in zip(jobs, results):
+    for (split, *_), (ep_id, scene, raw, record, r, prior, n) in zip(jobs, results):
         instructions[ep_id] = raw
         spawn.setdefault(scene, []).append(record)
         retries.update(r)

@@ -278,3 +278,15 @@ def project_points(points_world: np.ndarray, pose, camera: str, size: int = 128,
     uv = np.stack([f * cam[:, 0] / zs + size / 2, f * cam[:, 1] / zs + size / 2], -1)
     inside = (z > NEAR) & np.all((np.nan_to_num(uv, nan=-1) >= 0) & (np.nan_to_num(uv, nan=-1) < size), -1)
     return uv, inside
+
+
+def observe(world: World, pose, size: int = 128):
+    """Observation (data.episode) of a pose: both RGB views, with the id masks and depths of
+    both cameras in extras (front_object_id, down_object_id, front_depth, down_depth)."""
+    from dbfly.data.episode import Observation, Pose  # noqa: PLC0415 - keep render importable alone
+
+    p, q = _pose_parts(pose)
+    front, down = render_views(world, (p, q), size)
+    return Observation(front=front.rgb, down=down.rgb, pose=Pose(p.copy(), q.copy()),
+                       extras={"front_object_id": front.object_id, "down_object_id": down.object_id,
+                               "front_depth": front.depth, "down_depth": down.depth})

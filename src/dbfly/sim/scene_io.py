@@ -24,7 +24,7 @@ def scene_renderer(size: int = 128):
 
     def render(scene_path, position, orientation_xyzw):
         world, _ = load_scene(str(scene_path))
-        front, down = render_views(world, np.asarray(position, float), np.asarray(orientation_xyzw, float), size=size)
+        front, down = render_views(world, (np.asarray(position, float), np.asarray(orientation_xyzw, float)), size=size)
         return front.rgb, down.rgb
 
     return render
@@ -41,5 +41,5 @@ def start_visibility(episode, size: int = 128) -> bool | None:
     oid = meta.get("target_object_id")
     if oid is None:
         return None
-    front, down = render_views(world, episode.positions[0], episode.orientations[0], size=size)
+    front, down = render_views(world, (episode.positions[0], episode.orientations[0]), size=size)
     return bool(np.any(front.object_id == oid) or np.any(down.object_id == oid))

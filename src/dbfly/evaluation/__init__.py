@@ -1,0 +1,1 @@
+"""Batched rollout engine, metrics, episode records and resume."""
