@@ -5,6 +5,10 @@ defaults:
   - benchmark: small
   - deliberation: paper
   - variant: full
+  - policy: expert
+  - stop: null  # stop=threshold|detector|detector_3dg replaces the policy's stop flag
+  - sim: procedural
+  - eval: default
   - _self_
 
 seed: 42

@@ -104,7 +104,8 @@ def test_bootstrap_ci_properties():
     lo, hi = bootstrap_ci(small, seed=3)
     assert lo <= small.mean() <= hi and lo < hi
     assert bootstrap_ci(small, seed=3) == (lo, hi)
-    assert bootstrap_ci(small, seed=4) != (lo, hi)
+    cont = rng.random(50)
+    assert bootstrap_ci(cont, seed=4) == bootstrap_ci(cont, seed=4) != bootstrap_ci(cont, seed=5)
     lo2, hi2 = bootstrap_ci(large, seed=3)
     assert hi2 - lo2 < (hi - lo) / 3   # width ~ 1/sqrt(N): 10x smaller for 100x N
     assert bootstrap_ci(np.full(7, 0.1)) == (0.1, 0.1)
@@ -152,8 +153,10 @@ def test_paired_mcnemar_hand_computed():
 
 
 def test_paired_errors():
-    with pytest.raises(ValueError, match="e3"):
+    with pytest.raises(ValueError, match=r"only in a: \[test/e4\]"):
         paired_comparison(four(), four()[:3])
+    with pytest.raises(ValueError, match=r"only in b: \[test/x\]"):
+        paired_comparison(four(), four() + [rec("x")])
     with pytest.raises(ValueError, match="NE"):
         paired_comparison(four(), four(), metric="NE")
 

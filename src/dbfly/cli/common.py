@@ -22,12 +22,13 @@ def split_command(argv: list[str], commands: tuple[str, ...], prog: str) -> tupl
     return None, args
 
 
-def run_hydra(task: Callable, argv_rest: list[str], prog: str, extra_overrides: list[str]) -> Any:
+def run_hydra(task: Callable, argv_rest: list[str], prog: str, extra_overrides: list[str],
+              config_name: str = "config") -> Any:
     """Run ``task(cfg)`` as a Hydra app named ``prog`` with the given overrides."""
     import hydra
 
     sys.argv = [prog] + argv_rest + extra_overrides
-    app = hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")(task)
+    app = hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name=config_name)(task)
     return app()
 
 

@@ -47,7 +47,9 @@ def episode_spl(success, expert_path_length, path_length, success_radius=SUCCESS
 
 
 def _flag(r, key):
-    v = r.get(key) if isinstance(r, dict) else None
+    if key not in r:
+        raise ValueError(f"episode {r.get('id')!r}: missing field {key!r}")
+    v = r[key]
     if isinstance(v, (bool, np.bool_)) or (isinstance(v, int) and v in (0, 1)):
         return bool(v)
     raise ValueError(f"episode {r.get('id')!r}: field {key!r} must be a bool, got {v!r}")

@@ -111,8 +111,9 @@ def _ground_colour(world: World, xy: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _sky(d: np.ndarray) -> np.ndarray:
-    el = np.sqrt(np.clip(-d[:, 2] / np.sqrt((d * d).sum(-1)), 0, 1))
-    return SKY_HORIZON + (SKY_ZENITH - SKY_HORIZON) * el[:, None]
+    dx, dy, dz = d.T
+    el = np.sqrt(np.clip(-dz / np.sqrt(dx * dx + dy * dy + dz * dz), 0, 1))
+    return SKY_HORIZON.astype(np.float32) + (SKY_ZENITH - SKY_HORIZON).astype(np.float32) * el[:, None]
 
 
 def _face_shade(yaw: np.ndarray) -> np.ndarray:
@@ -127,9 +128,9 @@ def _face_shade(yaw: np.ndarray) -> np.ndarray:
 def _boxes(world: World, p: np.ndarray, r_wc: np.ndarray, rays_w: np.ndarray, size: int, f: float):
     """Nearest box hit per pixel: depth (P,), box index (P,) (-1 none), shade (P,)."""
     npx = size * size
-    depth = np.full(npx, np.inf)
+    depth = np.full(npx, np.inf, np.float32)  # float32 like the pair depths: fast minimum.at
     box = np.full(npx, -1, np.int64)
-    shade = np.ones(npx)
+    shade = np.ones(npx, np.float32)
     if world.num_boxes == 0:
         return depth, box, shade
     c_cam = (world.box_center - p) @ r_wc  # (N,3) camera coords
@@ -165,24 +166,26 @@ def _boxes(world: World, p: np.ndarray, r_wc: np.ndarray, rays_w: np.ndarray, si
     v1 = np.clip(np.floor(vmax - 0.5) + 1, 0, size).astype(np.int64)
     w, h = np.maximum(u1 - u0, 0), np.maximum(v1 - v0, 0)
     cnt = w * h
+    # one (pixel, box) pair per pixel of each rectangle; box-major, so per-box values expand
+    # with np.repeat (much cheaper than fancy-index gathers)
     bi = np.repeat(np.arange(len(sel)), cnt)
     off = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
-    wb = w[bi]
-    pix = (v0[bi] + off // wb) * size + u0[bi] + off % wb
-    # ray-slab test in the box frame, float32 per component (the hot loop of the renderer)
+    r, c = np.divmod(off, np.repeat(np.maximum(w, 1), cnt))
+    pix = (np.repeat(v0, cnt) + r) * size + np.repeat(u0, cnt) + c
+    # ray-slab test in the box frame, float32 rows (the hot loop of the renderer)
     rel = p - world.box_center[sel]
     per_box = np.stack([cy * rel[:, 0] + sy * rel[:, 1], -sy * rel[:, 0] + cy * rel[:, 1], rel[:, 2],
-                        half[:, 0], half[:, 1], half[:, 2], cy, sy], -1).astype(np.float32)[bi]
-    d = rays_w[pix]
-    cb, sb = per_box[:, 6], per_box[:, 7]
-    dls = (cb * d[:, 0] + sb * d[:, 1], cb * d[:, 1] - sb * d[:, 0], d[:, 2])
+                        half[:, 0], half[:, 1], half[:, 2], cy, sy]).astype(np.float32)
+    pb = np.repeat(per_box, cnt, axis=1)  # (8,P)
+    d = np.take(rays_w.T, pix, axis=1)  # (3,P)
+    dls = (pb[6] * d[0] + pb[7] * d[1], pb[6] * d[1] - pb[7] * d[0], d[2])
     lo, hi = [], []
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for k in range(3):
             dk = dls[k]
             dk[dk == 0] = 1e-12
             inv = 1.0 / dk
-            ta, tb = (-per_box[:, 3 + k] - per_box[:, k]) * inv, (per_box[:, 3 + k] - per_box[:, k]) * inv
+            ta, tb = (-pb[3 + k] - pb[k]) * inv, (pb[3 + k] - pb[k]) * inv
             lo.append(np.minimum(ta, tb))
             hi.append(np.maximum(ta, tb))
     tnear = np.maximum(np.maximum(lo[0], lo[1]), lo[2])
@@ -192,7 +195,7 @@ def _boxes(world: World, p: np.ndarray, r_wc: np.ndarray, rays_w: np.ndarray, si
     axis = np.where(lo[0][hit] == tn, 0, np.where(lo[1][hit] == tn, 1, 2))
     dax = np.where(axis == 0, dls[0][hit], np.where(axis == 1, dls[1][hit], dls[2][hit]))
     face = 2 * axis + (dax > 0)
-    t_all, pix_all, b_all, f_all = np.maximum(tn, NEAR), pix[hit], bi[hit], face
+    t_all, pix_all, b_all, f_all = np.maximum(tn, np.float32(NEAR)), pix[hit], bi[hit], face
     # splat boxes that are too small on screen for pixel-centre sampling
     small = (np.minimum(umax - umin, vmax - vmin) < SPLAT_PX) & (cc[..., 2] >= NEAR).all(1)
     cz = c_cam[sel, 2]
@@ -200,7 +203,7 @@ def _boxes(world: World, p: np.ndarray, r_wc: np.ndarray, rays_w: np.ndarray, si
     small &= (uc >= 0) & (uc < size) & (vc >= 0) & (vc < size)
     if small.any():
         s_idx = np.flatnonzero(small)
-        t_all = np.concatenate([t_all, cz[s_idx]])
+        t_all = np.concatenate([t_all, cz[s_idx].astype(np.float32)])
         pix_all = np.concatenate([pix_all, vc[s_idx].astype(np.int64) * size + uc[s_idx].astype(np.int64)])
         b_all = np.concatenate([b_all, s_idx])
         f_all = np.concatenate([f_all, np.full(len(s_idx), 5)])  # top face shade
@@ -209,7 +212,7 @@ def _boxes(world: World, p: np.ndarray, r_wc: np.ndarray, rays_w: np.ndarray, si
     np.minimum.at(depth, pix_all, t_all)
     win = t_all <= depth[pix_all]
     box[pix_all[win]] = sel[b_all[win]]
-    shade[pix_all[win]] = _face_shade(world.box_yaw[sel])[b_all[win], f_all[win]]
+    shade[pix_all[win]] = _face_shade(world.box_yaw[sel]).astype(np.float32)[b_all[win], f_all[win]]
     return depth, box, shade
 
 
@@ -231,19 +234,21 @@ def render(world: World, position: np.ndarray, orientation_xyzw: np.ndarray, cam
     ids = np.full(size * size, SKY_ID, np.int32)
     sky = np.flatnonzero(~is_box & ~is_gnd)
     if len(sky):
-        rgb[sky] = _sky(rays_w[sky])
+        rgb[sky] = _sky(np.take(rays_w, sky, axis=0))
     if is_gnd.any():
         g = np.flatnonzero(is_gnd)
-        rgb[g] = _ground_colour(world, p[:2] + tg[g, None] * rays_w[g, :2], tg[g])
+        tgg = tg[g]
+        rgb[g] = _ground_colour(world, p[:2] + tgg[:, None] * np.take(rays_w[:, :2], g, axis=0), tgg)
         ids[g] = GROUND_ID
     if is_box.any():
         bpx = np.flatnonzero(is_box)
-        rgb[bpx] = world.box_colour[box[bpx]] * shade[bpx, None]
-        ids[bpx] = world.box_id[box[bpx]]
+        bb = box[bpx]
+        rgb[bpx] = np.take(world.box_colour, bb, axis=0) * shade[bpx, None]
+        ids[bpx] = world.box_id[bb]
     dep = np.where(is_box, depth, tg)
-    hitm = np.flatnonzero(np.isfinite(dep))
-    fog = (1.0 - np.exp(-dep[hitm] / FOG_DISTANCE)).astype(np.float32)[:, None]
-    rgb[hitm] = rgb[hitm] * (1 - fog) + SKY_HORIZON.astype(np.float32) * fog
+    with np.errstate(over="ignore"):
+        fog = np.where(np.isfinite(dep), 1.0 - np.exp(-dep / np.float32(FOG_DISTANCE)), np.float32(0))[:, None]
+    rgb = rgb * (1 - fog) + SKY_HORIZON.astype(np.float32) * fog
     return RenderOutput(rgb=np.clip(rgb, 0, 255).astype(np.uint8).reshape(size, size, 3),
                         object_id=ids.reshape(size, size), depth=dep.astype(np.float32).reshape(size, size))
 

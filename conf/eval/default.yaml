@@ -1,0 +1,12 @@
+# Closed-loop protocol `dbfly` (PROTOCOL.md section 4).
+batch_size: 16  # episodes flown at once; 1 gives the same records for a deterministic policy
+max_steps: 100
+success_radius: 10.0
+no_progress_steps: 10
+max_abs: 100.0  # m; a body waypoint coordinate beyond this is a counted fault
+num_shards: 1
+shard_index: 0
+rerun: first:10  # all | failures | none | first:N
+protocol: dbfly  # or dense (OSR over every executed position)
+n_boot: 2000  # bootstrap resamples for the 95% intervals
+progress: true

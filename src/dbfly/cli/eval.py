@@ -1,0 +1,76 @@
+"""`dbfly-eval`: evaluate a policy closed-loop on benchmark splits.
+
+    dbfly-eval policy=expert data.root=DIR                 # test, unobject, unscene
+    dbfly-eval policy=random data.root=DIR data.split=test eval.batch_size=1
+    dbfly-eval policy=fixed stop=detector data.root=DIR eval.rerun=failures
+    dbfly-eval policy=expert data.root=DIR eval.num_shards=4 eval.shard_index=2 hydra.run.dir=RUN
+    dbfly-eval command=metrics hydra.run.dir=RUN            # merge shards / recompute metrics
+"""
+from __future__ import annotations
+
+import sys
+from collections import Counter
+
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from .common import log, run_dir, run_hydra, write_json
+
+
+def build_policy(cfg: DictConfig):
+    pol_cfg = OmegaConf.to_container(cfg.policy, resolve=True)
+    pol_cfg.pop("name", None)
+    policy = instantiate(pol_cfg)
+    if cfg.get("stop") is not None:
+        from ..policy.stopping import WithStop
+
+        policy = WithStop(policy, instantiate(cfg.stop))
+    return policy
+
+
+def build_settings(cfg: DictConfig):
+    from ..evaluation.rollout import EvalSettings
+
+    e = cfg.eval
+    return EvalSettings(batch_size=int(e.batch_size), max_steps=int(e.max_steps), success_radius=float(e.success_radius),
+                        no_progress_steps=int(e.no_progress_steps), max_abs=float(e.max_abs),
+                        num_shards=int(e.num_shards), shard_index=int(e.shard_index), rerun=str(e.rerun))
+
+
+def sim_factory(cfg: DictConfig, timing: Counter | None = None):
+    sim_cfg = OmegaConf.to_container(cfg.sim, resolve=True)
+    sim_cfg.pop("name", None)
+    extra = {"timing": timing} if timing is not None and cfg.sim.name == "procedural" else {}
+    return lambda: instantiate(sim_cfg, **extra)
+
+
+def task(cfg: DictConfig):
+    from ..evaluation.runner import evaluate, metrics_from_run, print_table, resolve_splits
+    from ..evaluation.metrics import write_metrics
+
+    out = run_dir()
+    if cfg.command == "metrics":
+        metrics = metrics_from_run(out, cfg.eval.protocol, int(cfg.eval.n_boot), int(cfg.seed))
+        write_metrics(out, metrics)
+    else:
+        metrics = evaluate(build_policy(cfg), sim_factory(cfg), cfg.data.root, resolve_splits(cfg.data.split), out,
+                           build_settings(cfg), thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
+                           meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
+                           n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
+    write_json(out / "config.json", OmegaConf.to_container(cfg, resolve=True))
+    print(f"policy: {cfg.policy.name}" + (f" + stop={cfg.stop._target_.rsplit('.', 1)[-1]}" if cfg.get("stop") else ""))
+    print_table(metrics)
+    print(f"records, metrics.json and recordings in {out}")
+    return metrics
+
+
+def main() -> None:
+    args = sys.argv[1:]
+    cmd = "evaluate"
+    if args and args[0] in ("evaluate", "metrics"):
+        cmd = args.pop(0)
+    run_hydra(task, args, "dbfly-eval", [f"command={cmd}"], config_name="eval_app")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,67 @@
+"""Episode records: one JSON line per finished episode, appended as it finishes, resumable."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def records_path(run_dir: str | Path, split: str, num_shards: int = 1, shard_index: int = 0) -> Path:
+    name = f"{split}.jsonl" if num_shards == 1 else f"{split}.shard{shard_index}of{num_shards}.jsonl"
+    return Path(run_dir) / "records" / name
+
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return np.round(x, 6).tolist()
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.bool_,)):
+        return bool(x)
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+class RecordWriter:
+    """Appends records to a JSONL file; on open it cuts a partial last line left by a killed
+    run (counted in ``repaired_tail``) so that appending never merges two records."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.repaired_tail = 0
+        self.done: set[str] = set()
+        if self.path.exists():
+            data = self.path.read_bytes()
+            cut = data.rfind(b"\n") + 1
+            if cut < len(data):
+                with open(self.path, "r+b") as f:
+                    f.truncate(cut)
+                self.repaired_tail = 1
+            for i, line in enumerate(data[:cut].decode().splitlines(), 1):
+                if line.strip():
+                    try:
+                        self.done.add(json.loads(line)["id"])
+                    except (json.JSONDecodeError, KeyError) as e:
+                        raise ValueError(f"{self.path}:{i}: malformed record ({e})") from None
+        self._f = open(self.path, "a", encoding="utf-8")
+
+    def write(self, record: dict) -> None:
+        if record["id"] in self.done:
+            raise ValueError(f"episode {record['id']} already recorded in {self.path}")
+        self._f.write(json.dumps(record, default=_jsonable) + "\n")
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self.done.add(record["id"])
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()

@@ -1,0 +1,228 @@
+"""The batched closed-loop engine (PROTOCOL.md section 4).
+
+Every decision step gathers the active episodes' observations and odometry corridor states,
+calls the policy once on the batch, turns the body waypoints into world points, flies them,
+and applies the protocol: stop checked after the flight, collision, no progress, step limit.
+Episodes finish independently and the batch refills until the split is done."""
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..data.episode import Episode
+from ..deliberation.corridor import corridor_state_online
+from ..deliberation.presets import Thresholds, get_thresholds
+from ..deliberation.vocab import CORRIDOR_STATES
+from ..geometry import body_to_world, path_length
+from ..policy.base import StepInput
+from ..policy.decision import Decision
+from .records import RecordWriter
+
+
+@dataclass
+class EvalSettings:
+    batch_size: int = 16
+    max_steps: int = 100
+    success_radius: float = 10.0
+    no_progress_steps: int = 10
+    max_abs: float = 100.0  # |coordinate| of a body waypoint beyond this is a fault
+    num_shards: int = 1
+    shard_index: int = 0
+    rerun: str = "none"  # all | failures | none | first:N
+
+
+@dataclass
+class _Slot:
+    index: int  # position of the episode in its split
+    episode: Episode
+    sim: object
+    obs: object
+    positions: list = field(default_factory=list)
+    orientations: list = field(default_factory=list)
+    decisions: list = field(default_factory=list)
+    frames: list = field(default_factory=list)
+    flown_min: float = np.inf
+    best: float = np.inf
+    stalled: int = 0
+    faults: Counter = field(default_factory=Counter)
+    fallbacks: Counter = field(default_factory=Counter)
+    parse_failures: int = 0
+    end_reason: str | None = None
+    collided: bool = False
+    error: str | None = None
+
+
+def shard(episodes: Sequence[Episode], num_shards: int, shard_index: int) -> list[tuple[int, Episode]]:
+    """Deterministic round-robin share of a split (by sorted order), with split indices."""
+    if not 0 <= shard_index < num_shards:
+        raise ValueError(f"shard_index {shard_index} not in [0, {num_shards})")
+    return [(i, e) for i, e in enumerate(episodes) if i % num_shards == shard_index]
+
+
+def sanitize(decision, max_abs: float) -> tuple[Decision, str | None]:
+    """The engine's guard on a policy output: wrong type, shape, NaN or absurd values fall
+    back (stop no, zero waypoints, as PROTOCOL.md's parse fallback) and name the fault."""
+    if not isinstance(decision, Decision):
+        return Decision.fallback("", "policy_bad_output"), "bad_output"
+    w = np.asarray(decision.waypoints_body, float)
+    if w.shape != (5, 3):
+        return Decision.fallback(decision.raw_text, "policy_wrong_waypoints"), "wrong_waypoints"
+    if not np.all(np.isfinite(w)):
+        return Decision.fallback(decision.raw_text, "policy_non_finite"), "non_finite"
+    if np.any(np.abs(w) > max_abs):
+        return Decision.fallback(decision.raw_text, "policy_absurd"), "absurd"
+    return decision, None
+
+
+class RolloutEngine:
+    def __init__(self, policy, make_sim: Callable[[], object], settings: EvalSettings,
+                 thresholds: Thresholds | str = "paper", recorder: Callable | None = None):
+        self.policy, self.make_sim, self.s = policy, make_sim, settings
+        self.th = get_thresholds(thresholds) if isinstance(thresholds, str) else thresholds
+        self.recorder = recorder  # fn(slot_record, slot) for Rerun
+        self.timing = Counter()  # seconds: policy, flight+observe, step_loop (flight+observe+bookkeeping)
+        self.steps_done = 0
+
+    # -------------------------------------------------------------- episode life
+    def _start(self, index: int, ep: Episode) -> _Slot:
+        slot = _Slot(index, ep, None, None)
+        slot.positions.append(np.asarray(ep.positions[0], float))
+        slot.orientations.append(np.asarray(ep.orientations[0], float))
+        try:
+            slot.sim = self.make_sim()
+            t0 = time.perf_counter()
+            slot.obs = slot.sim.reset(ep)
+            self.timing["observe"] += time.perf_counter() - t0
+        except Exception as e:  # noqa: BLE001 - one episode's simulator fault must not end the run
+            slot.end_reason, slot.error = "sim_error", f"reset: {type(e).__name__}: {e}"
+        slot.best = slot.flown_min = float(np.linalg.norm(slot.positions[0] - ep.target_position))
+        return slot
+
+    def _corridor(self, slot: _Slot) -> str:
+        ep = slot.episode
+        c = corridor_state_online(slot.positions[-1], ep.positions[0], ep.orientations[0], ep.prior, self.th)
+        return CORRIDOR_STATES[int(c)]
+
+    def _keep_frames(self, slot: _Slot) -> bool:
+        r = self.s.rerun
+        return r in ("all", "failures") or (r.startswith("first:") and slot.index < int(r.split(":")[1]))
+
+    def _step(self, slot: _Slot, d: Decision, corridor: str) -> None:
+        ep, pose = slot.episode, slot.obs.pose
+        if self._keep_frames(slot):
+            slot.frames.append({"front": slot.obs.front, "down": slot.obs.down})
+        if not d.parse_ok:
+            slot.parse_failures += 1
+        slot.fallbacks.update(d.fallbacks)
+        wps = body_to_world(d.waypoints_body, pose.position, pose.orientation_xyzw)
+        t0 = time.perf_counter()
+        try:
+            flight = slot.sim.fly(wps)
+        except Exception as e:  # noqa: BLE001
+            slot.end_reason, slot.error = "sim_error", f"fly: {type(e).__name__}: {e}"
+            return
+        finally:
+            self.timing["flight+observe"] += time.perf_counter() - t0
+        slot.obs = flight.observation
+        p = np.asarray(flight.observation.pose.position, float)
+        slot.positions.append(p)
+        slot.orientations.append(np.asarray(flight.observation.pose.orientation_xyzw, float))
+        dist = float(np.linalg.norm(p - ep.target_position))
+        flown = np.linalg.norm(np.asarray(flight.positions) - ep.target_position, axis=1)
+        slot.flown_min = min(slot.flown_min, float(flown.min()) if len(flown) else dist)
+        rec = d.to_dict()
+        rec.update(t=len(slot.decisions), corridor_state=corridor, distance=dist, collided=bool(flight.collided))
+        slot.decisions.append(rec)
+        if dist < slot.best:
+            slot.best, slot.stalled = dist, 0
+        else:
+            slot.stalled += 1
+        if flight.collided:
+            slot.end_reason, slot.collided = "collision", True
+        elif d.stop:
+            slot.end_reason = "stop"
+        elif slot.stalled >= self.s.no_progress_steps:
+            slot.end_reason = "no_progress"
+        elif len(slot.decisions) >= self.s.max_steps:
+            slot.end_reason = "step_limit"
+
+    def record_of(self, slot: _Slot) -> dict:
+        ep = slot.episode
+        pos = np.array(slot.positions)
+        dists = np.linalg.norm(pos - ep.target_position, axis=1)
+        final = float(dists[-1])
+        success = slot.end_reason == "stop" and not slot.collided and final <= self.s.success_radius
+        return {
+            "id": ep.id, "split": ep.split, "scene": ep.scene, "index": slot.index, "instruction": ep.instruction,
+            "prior": ep.prior, "success": bool(success),
+            "oracle_success": bool(dists.min() <= self.s.success_radius),
+            "oracle_success_dense": bool(min(slot.flown_min, dists.min()) <= self.s.success_radius),
+            "final_distance": final, "min_distance": float(dists.min()),
+            "expert_path_length": path_length(ep.positions), "path_length": path_length(pos),
+            "steps": len(slot.decisions), "end_reason": slot.end_reason, "error": slot.error,
+            "parse_failures": slot.parse_failures, "fallbacks": dict(slot.fallbacks),
+            "policy_faults": dict(slot.faults), "collision": slot.collided,
+            "positions": pos, "orientations": np.array(slot.orientations),
+            "target": np.asarray(ep.target_position, float), "decisions": slot.decisions,
+        }
+
+    # ------------------------------------------------------------------ the loop
+    def run(self, indexed: Sequence[tuple[int, Episode]], writer: RecordWriter, progress=None) -> list[dict]:
+        pending = [(i, e) for i, e in indexed if e.id not in writer.done]
+        pending.reverse()
+        active: list[_Slot] = []
+        finished: list[dict] = []
+
+        def finish(slot: _Slot):
+            rec = self.record_of(slot)
+            writer.write(rec)
+            if self.recorder is not None:
+                self.recorder(rec, slot)
+            if slot.sim is not None:
+                slot.sim.close()
+            finished.append(rec)
+            if progress is not None:
+                progress.update(1)
+
+        while pending or active:
+            fresh = []
+            while pending and len(active) < self.s.batch_size:
+                slot = self._start(*pending.pop())
+                if slot.end_reason:
+                    finish(slot)
+                    continue
+                active.append(slot)
+                fresh.append(slot.episode)
+            if fresh:
+                self.policy.reset(fresh)
+            if not active:
+                continue
+            corridors = [self._corridor(s) for s in active]
+            batch = [StepInput(s.episode, s.obs, c, len(s.decisions)) for s, c in zip(active, corridors)]
+            t0 = time.perf_counter()
+            try:
+                decisions = list(self.policy.act(batch))
+                if len(decisions) != len(batch):
+                    raise ValueError(f"policy returned {len(decisions)} decisions for a batch of {len(batch)}")
+                fault = None
+            except Exception as e:  # noqa: BLE001 - a raising policy falls back, counted per episode
+                decisions, fault = [Decision.fallback("", "policy_exception") for _ in batch], f"exception:{type(e).__name__}"
+            self.timing["policy"] += time.perf_counter() - t0
+            t1 = time.perf_counter()
+            for s, d, c in zip(active, decisions, corridors):
+                if fault:
+                    s.faults[fault] += 1
+                d, bad = sanitize(d, self.s.max_abs)
+                if bad:
+                    s.faults[bad] += 1
+                self._step(s, d, c)
+            self.steps_done += len(active)
+            for s in [s for s in active if s.end_reason]:
+                finish(s)
+            active = [s for s in active if not s.end_reason]
+            self.timing["step_loop"] += time.perf_counter() - t1
+        return finished

@@ -1,0 +1,83 @@
+"""Evaluate a policy on benchmark splits: rollouts, records, metrics, Rerun recordings."""
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from pathlib import Path
+from typing import Callable, Sequence
+
+from ..data.uav_vln_fov import load_episodes
+from .metrics import format_table, load_records, metrics_by_split, write_metrics
+from .records import RecordWriter, records_path
+from .rollout import EvalSettings, RolloutEngine, shard
+
+log = logging.getLogger("dbfly.eval")
+EVAL_SPLITS = ("test", "unobject", "unscene")
+
+
+def resolve_splits(split: str) -> list[str]:
+    if split == "all":
+        return list(EVAL_SPLITS)
+    return [s.strip() for s in str(split).split(",") if s.strip()]
+
+
+def make_recorder(run_dir: Path, rerun: str) -> Callable | None:
+    """Rerun .rrd per selected episode, written into <run dir>/recordings/<split>/<id>.rrd."""
+    if rerun == "none":
+        return None
+    from ..tracking.rerun_log import record_episode, should_record
+
+    should_record(rerun, 0, True)  # validates the selector before any episode is flown
+
+    def recorder(record: dict, slot) -> None:
+        if not should_record(rerun, record["index"], record["success"]):
+            return
+        world = getattr(slot.sim, "world", None)
+        path = run_dir / "recordings" / record["split"] / f"{record['id']}.rrd"
+        record_episode(path, record, world=world, frames=slot.frames or None,
+                       expert_positions=slot.episode.positions, instruction=slot.episode.raw_instruction)
+
+    return recorder
+
+
+def evaluate(policy, make_sim: Callable[[], object], data_root: str | Path, splits: Sequence[str], run_dir: str | Path,
+             settings: EvalSettings, thresholds="paper", skip_invalid: bool = False, meta_dir=None,
+             progress: bool = True, protocol: str = "dbfly", n_boot: int = 2000, seed: int = 0) -> dict:
+    """Run every split (resuming finished episodes), then compute metrics from all records."""
+    run_dir = Path(run_dir)
+    recorder = make_recorder(run_dir, settings.rerun)
+    engine = RolloutEngine(policy, make_sim, settings, thresholds, recorder)
+    load_skipped: Counter = Counter()
+    repaired = 0
+    for split in splits:
+        eps = load_episodes(data_root, split, skip_invalid=skip_invalid, meta_dir=meta_dir)
+        load_skipped.update(eps.report.skipped)
+        todo = shard(eps, settings.num_shards, settings.shard_index)
+        with RecordWriter(records_path(run_dir, split, settings.num_shards, settings.shard_index)) as writer:
+            repaired += writer.repaired_tail
+            n_done = sum(1 for _, e in todo if e.id in writer.done)
+            bar = None
+            if progress:
+                from tqdm import tqdm
+
+                bar = tqdm(total=len(todo), initial=n_done, desc=f"{policy.name} {split}", unit="ep")
+            engine.run(todo, writer, bar)
+            if bar is not None:
+                bar.close()
+    metrics = metrics_from_run(run_dir, protocol, n_boot, seed)
+    for v in metrics.values():
+        v["load_skipped"] = dict(load_skipped)
+        v["records_tail_repaired"] = repaired
+    write_metrics(run_dir, metrics)
+    return metrics
+
+
+def metrics_from_run(run_dir: str | Path, protocol: str = "dbfly", n_boot: int = 2000, seed: int = 0) -> dict:
+    """Metrics of every record under <run dir>/records (shards merged)."""
+    return metrics_by_split(load_records(run_dir), protocol=protocol, ci=True, n_boot=n_boot, seed=seed)
+
+
+def print_table(metrics: dict) -> str:
+    table = format_table(metrics)
+    print(table)
+    return table
