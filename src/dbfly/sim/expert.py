@@ -229,7 +229,7 @@ def plan_expert(world: World, start_position: np.ndarray, start_yaw: float, targ
         margin = MARGINS[min(attempt // 2, len(MARGINS) - 1)]
         prm = {"yaw_rate": np.deg2rad(rng.uniform(12, 22)), "lookahead": rng.uniform(3, 5),
                "glide": rng.uniform(0.18, 0.5), "k_dec": rng.uniform(0.55, 0.7), "decel_start": rng.uniform(2.5, 3.5),
-               "lat_gain": rng.uniform(0.12, 0.25), "v_desc": rng.uniform(0.8, 0.95), "climb_first": attempt >= 6}
+               "lat_gain": rng.uniform(0.12, 0.25), "v_desc": rng.uniform(0.85, 0.98), "climb_first": attempt >= 6}
         # stop point: towards the start side of the target, a few metres above its top
         phi = np.arctan2(-rel[1], -rel[0]) + float(np.clip(rng.normal(0, 0.5), -1.2, 1.2))
         hd = rng.uniform(3, 7) if mode == "glide" else rng.uniform(0.5, 4)

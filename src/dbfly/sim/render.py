@@ -174,23 +174,23 @@ def _boxes(world: World, p: np.ndarray, r_wc: np.ndarray, rays_w: np.ndarray, si
     pix = (np.repeat(v0, cnt) + r) * size + np.repeat(u0, cnt) + c
     # ray-slab test in the box frame, float32 rows (the hot loop of the renderer)
     rel = p - world.box_center[sel]
-    per_box = np.stack([cy * rel[:, 0] + sy * rel[:, 1], -sy * rel[:, 0] + cy * rel[:, 1], rel[:, 2],
-                        half[:, 0], half[:, 1], half[:, 2], cy, sy]).astype(np.float32)
-    pb = np.repeat(per_box, cnt, axis=1)  # (8,P)
+    ol = np.stack([cy * rel[:, 0] + sy * rel[:, 1], -sy * rel[:, 0] + cy * rel[:, 1], rel[:, 2]])  # camera in box frame
+    per_box = np.concatenate([-half.T - ol, half.T - ol, cy[None], sy[None]]).astype(np.float32)
+    pb = np.repeat(per_box, cnt, axis=1)  # (8,P): slab bounds minus origin, then cos/sin yaw
     d = np.take(rays_w.T, pix, axis=1)  # (3,P)
     dls = (pb[6] * d[0] + pb[7] * d[1], pb[6] * d[1] - pb[7] * d[0], d[2])
     lo, hi = [], []
+    # a zero direction component gives +-inf (or nan, a miss, for a ray lying in a face plane)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for k in range(3):
-            dk = dls[k]
-            dk[dk == 0] = 1e-12
-            inv = 1.0 / dk
-            ta, tb = (-pb[3 + k] - pb[k]) * inv, (pb[3 + k] - pb[k]) * inv
+            inv = 1.0 / dls[k]
+            ta, tb = pb[k] * inv, pb[3 + k] * inv
             lo.append(np.minimum(ta, tb))
             hi.append(np.maximum(ta, tb))
     tnear = np.maximum(np.maximum(lo[0], lo[1]), lo[2])
     tfar = np.minimum(np.minimum(hi[0], hi[1]), hi[2])
-    hit = np.flatnonzero((tnear <= tfar) & (tfar > NEAR))
+    with np.errstate(invalid="ignore"):
+        hit = np.flatnonzero((tnear <= tfar) & (tfar > NEAR))
     tn = tnear[hit]
     axis = np.where(lo[0][hit] == tn, 0, np.where(lo[1][hit] == tn, 1, 2))
     dax = np.where(axis == 0, dls[0][hit], np.where(axis == 1, dls[1][hit], dls[2][hit]))

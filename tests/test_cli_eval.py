@@ -1,0 +1,41 @@
+"""dbfly-eval driven as a user would: records, metrics, table and recordings in the run dir."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def dbfly_eval(*args):
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", *args], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    return r.stdout
+
+
+def test_eval_expert_writes_records_metrics_and_recordings(tiny_bench, tmp_path):
+    out = dbfly_eval("policy=expert", f"data.root={tiny_bench}", "eval.rerun=first:1", "eval.progress=false",
+                     f"hydra.run.dir={tmp_path}")
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(metrics) >= {"test", "unobject", "unscene", "overall"}
+    for split in ("test", "unobject", "unscene"):
+        lines = (tmp_path / "records" / f"{split}.jsonl").read_text().splitlines()
+        recs = [json.loads(x) for x in lines]
+        assert metrics[split]["N"] == len(recs)
+        assert metrics[split]["SR"] == pytest.approx(100.0 * sum(r["success"] for r in recs) / len(recs))
+        assert len(list((tmp_path / "recordings" / split).glob("*.rrd"))) == 1
+    # the paper's column order in the printed table
+    header = next(line for line in out.splitlines() if line.startswith("Split"))
+    assert header.index("SR") < header.index("OSR") < header.index("NE") < header.index("SPL")
+    assert "Test UO" in out and "Test US" in out
+
+
+def test_eval_detector_stop_and_metrics_command(tiny_bench, tmp_path):
+    dbfly_eval("policy=fixed", "stop=detector", f"data.root={tiny_bench}", "data.split=test", "eval.rerun=none",
+               "eval.progress=false", f"hydra.run.dir={tmp_path}")
+    first = json.loads((tmp_path / "metrics.json").read_text())
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    assert cfg["stop"]["max_depth"] == 18.0
+    (tmp_path / "metrics.json").unlink()
+    dbfly_eval("metrics", f"hydra.run.dir={tmp_path}")
+    again = json.loads((tmp_path / "metrics.json").read_text())
+    assert again["test"]["SR"] == first["test"]["SR"] and again["test"]["N"] == first["test"]["N"]
