@@ -16,9 +16,12 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: setup
-	$(VENV)/bin/dbfly-data generate benchmark=small data.root=$(DEMO_DIR)/benchmark
+	$(VENV)/bin/dbfly-data generate benchmark=small data.root=$(DEMO_DIR)/benchmark hydra.run.dir=$(DEMO_DIR)/generate
 	$(VENV)/bin/dbfly-data stats data.root=$(DEMO_DIR)/benchmark hydra.run.dir=$(DEMO_DIR)/stats
-	$(VENV)/bin/dbfly-data preview data.root=$(DEMO_DIR)/benchmark hydra.run.dir=$(DEMO_DIR)/preview
+	$(VENV)/bin/dbfly-data preview data.root=$(DEMO_DIR)/benchmark preview.split=test hydra.run.dir=$(DEMO_DIR)/preview
+	for p in random fixed expert; do \
+	  $(VENV)/bin/dbfly-eval policy=$$p data.root=$(DEMO_DIR)/benchmark eval.progress=false \
+	    hydra.run.dir=$(DEMO_DIR)/eval/$$p || exit 1; done
 
 test: setup
 	$(PY) -m pytest

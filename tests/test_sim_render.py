@@ -193,3 +193,53 @@ def test_gl_backend_masks_match_numpy():
             assert np.median(np.abs(a.depth[both] - b.depth[both]) / a.depth[both]) < 1e-3
             checked += 1
     assert checked >= 4
+
+
+def _brute_force_ids(w, p, q, cam, size):
+    """Every pixel against every box (float64 slab test), ground to the same far limit."""
+    from dbfly.sim.render import FAR, NEAR, camera_rotation
+
+    f = size / 2
+    c = (np.arange(size) + 0.5 - size / 2) / f
+    v, u = np.meshgrid(c, c, indexing="ij")
+    d = np.stack([u.ravel(), v.ravel(), np.ones(size * size)], -1) @ camera_rotation(q, cam).T
+    best, ids = np.full(len(d), np.inf), np.zeros(len(d), int)
+    for b in range(w.num_boxes):
+        cs, sn = np.cos(w.box_yaw[b]), np.sin(w.box_yaw[b])
+        rel = p - w.box_center[b]
+        o = np.array([cs * rel[0] + sn * rel[1], -sn * rel[0] + cs * rel[1], rel[2]])
+        dl = np.stack([cs * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + cs * d[:, 1], d[:, 2]], -1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (-w.box_half[b] - o) / dl, (w.box_half[b] - o) / dl
+        tn, tf = np.nanmax(np.minimum(t1, t2), 1), np.nanmin(np.maximum(t1, t2), 1)
+        t = np.maximum(tn, NEAR)
+        upd = (tn <= tf) & (tf > NEAR) & (t < best)
+        best[upd], ids[upd] = t[upd], w.box_id[b]
+    with np.errstate(divide="ignore"):
+        tg = np.where(d[:, 2] > 1e-7, -p[2] / d[:, 2], np.inf)
+    tg[tg >= FAR] = np.inf
+    return np.where(best < tg, ids, np.where(np.isfinite(tg), GROUND_ID, SKY_ID)).reshape(size, size)
+
+
+def test_masks_equal_brute_force_ray_casting_with_pitch_roll_and_near_boxes():
+    from dbfly.sim.world import empty_world
+
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(12):
+        w = empty_world()
+        for _ in range(8):
+            h = rng.uniform(0.3, 6, 3)
+            add_boxes(w, [*rng.uniform(-20, 20, 2), -h[2]], h, rng.uniform(-3, 3), [100, 100, 100], KIND_OBSTACLE, "b")
+        p = np.array([*rng.uniform(-25, 25, 2), -rng.uniform(1, 20)])
+        if w.obstacle_hit(p[None])[0]:
+            continue
+        q = yaw_to_quat(rng.uniform(-3, 3), rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5))
+        for cam in ("front", "down"):
+            got = render(w, p, q, cam, 48).object_id
+            small = {int(i) for i in np.unique(got)} - {int(i) for i in np.unique(_brute_force_ids(w, p, q, cam, 48))}
+            # identical except for the documented splat of sub-pixel boxes (none this large here)
+            assert not small
+            np.testing.assert_array_equal(got, _brute_force_ids(w, p, q, cam, 48))
+            checked += 1
+    assert checked >= 16

@@ -260,9 +260,14 @@ def plan_expert(world: World, start_position: np.ndarray, start_yaw: float, targ
         elif world.obstacle_hit(stop[None], clearance=margin / 2, ground_clearance=1.0)[0]:
             continue
 
-        def alt_at(xy, r, _e=end_xy, _ae=alt_e, _g=prm["glide"], _ac=alt_c):
-            """Lowest altitude the drone can have near xy (its glide ends at the end point)."""
-            return np.minimum(_ac, _ae + _g * np.maximum(np.linalg.norm(xy - _e, axis=-1) - r, 0))
+        climb_from = alt_c if prm["climb_first"] else start_alt
+
+        def alt_at(xy, r, _e=end_xy, _ae=alt_e, _g=prm["glide"], _ac=alt_c, _a0=climb_from):
+            """Lowest altitude the drone can have near xy: its glide ends at the end point, and
+            a start below cruise altitude climbs at 0.5 m per metre flown."""
+            near_end = _ae + _g * np.maximum(np.linalg.norm(xy - _e, axis=-1) - r, 0)
+            near_start = _a0 + 0.5 * np.maximum(np.linalg.norm(xy - start[:2], axis=-1) - r, 0)
+            return np.minimum(np.minimum(_ac, near_end), near_start)
 
         lo = np.minimum(start[:2], end_xy) - 60
         hi = np.maximum(start[:2], end_xy) + 60

@@ -177,12 +177,12 @@ def _waterfront(b: _Builder, e: float) -> None:
         return (u0, v0, u1, v1) if axis == 0 else (v0, u0, v1, u1)
 
     b.region(rect(wl, 3 * e, -3 * e, 3 * e), "water")
-    b.region(rect(wl - quay, wl, -e, e), "concrete")
+    b.region(rect(wl - quay, wl, -3 * e, 3 * e), "concrete")
     for _ in range(int(rng.integers(1, 4))):  # piers
         v, w, ln = rng.uniform(-e + 20, e - 20), rng.uniform(6, 10), rng.uniform(25, 50)
         b.region(rect(wl - 1, wl + ln, v - w / 2, v + w / 2), "pavement")
     road_w = rng.uniform(9, 12)
-    b.region(rect(wl - quay - road_w, wl - quay, -e, e), "road")
+    b.region(rect(wl - quay - road_w, wl - quay, -3 * e, 3 * e), "road")
     c = sign * (wl - quay - road_w / 2)
     b.dashes(axis == 1, c, -e, e, [], 0)
     land = wl - quay - road_w - 4  # buildings and trees behind the road

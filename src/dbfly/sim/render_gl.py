@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dbfly.sim.render import FAR, NEAR, SKY_HORIZON, SKY_ZENITH, RenderOutput, _face_shade, camera_rotation, focal_px
+from dbfly.sim.render import (FAR, NEAR, SKY_HORIZON, SKY_ZENITH, RenderOutput, _face_shade, _pose_parts, camera_rotation,
+                              focal_px)
 from dbfly.sim.world import World
 
 
@@ -189,6 +190,11 @@ class GLRenderer:
         dep = np.frombuffer(self.dep.read(), np.float32).reshape(s, s).copy()
         dep[ids == -1] = np.inf
         return RenderOutput(rgb=rgb, object_id=ids, depth=dep)
+
+    def render_views(self, pose) -> tuple[RenderOutput, RenderOutput]:
+        """(front, down) of a Pose or a (position, orientation_xyzw) pair, as render.render_views."""
+        p, q = _pose_parts(pose)
+        return self.render(p, q, "front"), self.render(p, q, "down")
 
     def release(self) -> None:
         self.fbo.release()

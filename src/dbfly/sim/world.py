@@ -183,7 +183,16 @@ class World:
         ij = np.floor((np.asarray(xy, float) - lo) / GROUND_CELL).astype(np.int64)
         ok = np.all((ij >= 0) & (ij < n), -1)
         ij = np.where(ok[..., None], ij, 0)
-        return np.where(ok, gm[ij[..., 0], ij[..., 1]], 0)
+        reg = np.where(ok, gm[ij[..., 0], ij[..., 1]], 0)
+        # outside the raster only regions reaching beyond the extent count (e.g. open water)
+        outer = np.flatnonzero(np.any(np.abs(self.region_rect) > self.extent, -1))
+        if len(outer) and not ok.all():
+            xy = np.asarray(xy, float)
+            for r in outer:
+                x0, y0, x1, y1 = self.region_rect[r]
+                inside = ~ok & (xy[..., 0] >= x0) & (xy[..., 0] < x1) & (xy[..., 1] >= y0) & (xy[..., 1] < y1)
+                reg = np.where(inside, r + 1, reg)
+        return reg
 
     def ground_material(self, xy: np.ndarray) -> np.ndarray:
         """MATERIALS index under world points xy (...,2)."""
@@ -210,7 +219,7 @@ class World:
                 return phrase
         if mat in ("road", "marking") and self.style == "city":
             return "on the city street"
-        if mat == "pavement" and self.style == "waterfront":
+        if mat in ("pavement", "concrete") and self.style == "waterfront":
             return "on the quay"
         return _MATERIAL_PHRASES[mat]
 
