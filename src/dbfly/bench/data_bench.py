@@ -75,8 +75,8 @@ def bench_render(n: int = 100, size: int = 128) -> dict:
 
         if renderer_available("moderngl"):
             gl = GLRenderer(world, size=size)
-            gl.render_views(*poses[0])
-            t_gl = _best_of(lambda: [gl.render_views(p, q) for p, q in poses], 2)
+            gl.render_views(poses[0])
+            t_gl = _best_of(lambda: [gl.render_views(pq) for pq in poses], 2)
             out.update(moderngl_obs_per_s=n / t_gl, target_moderngl=1000)
         else:
             out["moderngl"] = "unavailable (no GL context on this machine)"

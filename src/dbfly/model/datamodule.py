@@ -1,0 +1,120 @@
+"""Labelled samples of a variant as a LightningDataModule (train / held-out val slice of train)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import lightning as L
+import numpy as np
+from torch.utils.data import DataLoader, Dataset
+
+from ..data.samples import Sample, SampleSet, build_samples
+from ..data.uav_vln_fov import load_episodes, load_frame_images
+from ..prompting import build_messages
+from ..variants import Variant
+
+
+def sample_messages(sample: Sample, variant: Variant, answer: str | None = None) -> list[dict]:
+    """The conversation of one sample: the same builder the policy uses at evaluation."""
+    return build_messages(sample.instruction, sample.prior, sample.corridor_state, variant, answer=answer)
+
+
+class SampleDataset(Dataset):
+    """Encodes (messages, front/down images, answer) on access; images cached once rendered."""
+
+    def __init__(self, samples: Sequence[Sample], episodes: Sequence, processor, variant: Variant,
+                 image_size: int, max_length: int | None = None, cache_images: bool = True):
+        self.samples, self.episodes, self.processor = list(samples), episodes, processor
+        self.variant, self.image_size, self.max_length = variant, int(image_size), max_length
+        self._cache: dict = {} if cache_images else None
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def images(self, s: Sample):
+        from .loading import resize_views
+
+        key = (s.episode_index, s.t)
+        if self._cache is not None and key in self._cache:
+            return self._cache[key]
+        ims = resize_views(load_frame_images(self.episodes[s.episode_index], s.t), self.image_size)
+        if self._cache is not None:
+            self._cache[key] = ims
+        return ims
+
+    def __getitem__(self, i: int) -> dict:
+        from .encoding import encode_example
+
+        s = self.samples[i]
+        return encode_example(self.processor, sample_messages(s, self.variant, s.answer), self.images(s), train=True,
+                              max_length=self.max_length)
+
+
+@dataclass
+class SplitPlan:
+    train: list[int]
+    val: list[int]
+
+
+def split_by_episode(sample_set: SampleSet, val_fraction: float, seed: int) -> SplitPlan:
+    """Held-out validation slice of train: whole episodes, so no frame leaks across."""
+    ep_ids = sorted({s.episode_id for s in sample_set.samples})
+    rng = np.random.default_rng(seed)
+    n_val = int(round(val_fraction * len(ep_ids))) if val_fraction > 0 else 0
+    val_eps = set(rng.choice(ep_ids, size=n_val, replace=False).tolist()) if n_val else set()
+    train = [i for i, s in enumerate(sample_set.samples) if s.episode_id not in val_eps]
+    val = [i for i, s in enumerate(sample_set.samples) if s.episode_id in val_eps]
+    return SplitPlan(train, val)
+
+
+class DBFlyDataModule(L.LightningDataModule):
+    def __init__(self, data_root: str, variant: Variant, processor, pad_token_id: int, image_size: int,
+                 preset: str = "paper", overrides: dict | None = None, seed: int = 42, batch_size: int = 1,
+                 val_fraction: float = 0.05, max_train_samples: int | None = None, max_val_samples: int | None = 64,
+                 num_workers: int = 0, skip_invalid: bool = False, meta_dir=None, max_length: int | None = None,
+                 decimals: int = 4):
+        super().__init__()
+        self.kw = dict(data_root=data_root, preset=preset, overrides=overrides or {}, seed=seed,
+                       skip_invalid=skip_invalid, meta_dir=meta_dir, decimals=decimals)
+        self.variant, self.processor, self.pad_token_id, self.image_size = variant, processor, pad_token_id, image_size
+        self.batch_size, self.val_fraction, self.num_workers = int(batch_size), float(val_fraction), int(num_workers)
+        self.max_train_samples, self.max_val_samples, self.max_length = max_train_samples, max_val_samples, max_length
+        self.report: dict = {}
+
+    def setup(self, stage: str | None = None) -> None:
+        if hasattr(self, "train_set"):
+            return
+        k = self.kw
+        eps = load_episodes(k["data_root"], "train", skip_invalid=k["skip_invalid"], meta_dir=k["meta_dir"])
+        ss = build_samples(eps, self.variant, k["preset"], k["overrides"], seed=k["seed"], decimals=k["decimals"])
+        plan = split_by_episode(ss, self.val_fraction, k["seed"])
+        rng = np.random.default_rng(k["seed"])
+        train, val = plan.train, plan.val
+        capped = {}
+        if self.max_train_samples and len(train) > self.max_train_samples:  # counted, never silent
+            capped["train"] = len(train) - int(self.max_train_samples)
+            train = sorted(rng.choice(train, size=int(self.max_train_samples), replace=False).tolist())
+        if self.max_val_samples and len(val) > self.max_val_samples:
+            capped["val"] = len(val) - int(self.max_val_samples)
+            val = sorted(rng.choice(val, size=int(self.max_val_samples), replace=False).tolist())
+        self.sample_set = ss
+        self.train_set = SampleDataset([ss.samples[i] for i in train], eps, self.processor, self.variant,
+                                       self.image_size, self.max_length)
+        self.val_set = SampleDataset([ss.samples[i] for i in val], eps, self.processor, self.variant,
+                                     self.image_size, self.max_length)
+        self.report = dict(ss.report(), train_samples=len(train), val_samples=len(val), capped=capped,
+                           load_report=eps.report.as_dict())
+
+    def _loader(self, ds, shuffle: bool):
+        from .encoding import Collator
+
+        return DataLoader(ds, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
+                          collate_fn=Collator(self.pad_token_id, padding_side="right"),
+                          generator=__import__("torch").Generator().manual_seed(self.kw["seed"]) if shuffle else None,
+                          persistent_workers=self.num_workers > 0)
+
+    def train_dataloader(self):
+        return self._loader(self.train_set, True)
+
+    def val_dataloader(self):
+        return self._loader(self.val_set, False) if len(self.val_set) else []

@@ -1,0 +1,126 @@
+"""The DBFly LightningModule: an HF vision-language model (+ LoRA) trained on a variant's
+serialised answers with the prompt masked out of the loss (paper eq. 13)."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+
+from ..prompting import parse_answer
+from ..variants import Variant
+
+LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
+
+
+class NonFiniteLossError(RuntimeError):
+    pass
+
+
+def apply_finetuning(model, finetune: str, lora: dict | None = None):
+    """LoRA on the language model's projections only, vision tower frozen; or full fine-tuning."""
+    if finetune == "full":
+        for p in model.parameters():
+            p.requires_grad_(True)
+        return model
+    if finetune != "lora":
+        raise ValueError(f"finetune must be 'lora' or 'full', got {finetune!r}")
+    from peft import LoraConfig, get_peft_model
+
+    lora = dict(lora or {})
+    targets = tuple(lora.pop("target_modules", LORA_TARGETS))
+    # a regex so that only the language model's projections are adapted (never the vision tower)
+    pattern = r".*language_model.*\.(" + "|".join(targets) + r")$"
+    cfg = LoraConfig(r=int(lora.get("r", 8)), lora_alpha=int(lora.get("alpha", 16)),
+                     lora_dropout=float(lora.get("dropout", 0.0)), target_modules=pattern, bias="none")
+    return get_peft_model(model, cfg)
+
+
+def warmup_cosine(step: int, total: int, warmup: int) -> float:
+    """LR multiplier: linear warmup then cosine decay to 0 (LLaMA-Factory's default schedule)."""
+    if step < warmup:
+        return (step + 1) / max(1, warmup)
+    progress = (step - warmup) / max(1, total - warmup)
+    return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
+
+
+class DBFlyModule(L.LightningModule):
+    def __init__(self, model, processor, variant: Variant, lr: float = 1e-4, weight_decay: float = 0.0,
+                 warmup_ratio: float = 0.1, betas: tuple[float, float] = (0.9, 0.999),
+                 activation_checkpointing: bool = False):
+        super().__init__()
+        self.model, self.processor, self.variant = model, processor, variant
+        self.lr, self.weight_decay, self.warmup_ratio, self.betas = float(lr), float(weight_decay), float(warmup_ratio), betas
+        if activation_checkpointing:
+            self.model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+        self.save_hyperparameters(ignore=["model", "processor", "variant"])
+
+    # ------------------------------------------------------------------ training
+    def forward(self, **batch):
+        return self.model(**batch)
+
+    def training_step(self, batch, batch_idx):
+        out = self.model(**batch)
+        loss = out.loss
+        if not torch.isfinite(loss):
+            raise NonFiniteLossError(f"loss is {loss.item()} at global step {self.global_step} (batch {batch_idx}); "
+                                     "training stopped")
+        n_tok = int((batch["labels"] != -100).sum())
+        self.log("train/loss", loss, prog_bar=True, batch_size=batch["input_ids"].shape[0])
+        self.log("train/supervised_tokens", float(n_tok), reduce_fx="sum", batch_size=batch["input_ids"].shape[0])
+        return loss
+
+    def validation_step(self, batch, batch_idx):
+        out = self.model(**batch)
+        bs = batch["input_ids"].shape[0]
+        self.log("val/loss", out.loss, prog_bar=True, batch_size=bs, sync_dist=True)
+        for k, v in self.field_scores(out.logits, batch["labels"]).items():
+            self.log(f"val/{k}", v, batch_size=bs, sync_dist=True)
+
+    def field_scores(self, logits: torch.Tensor, labels: torch.Tensor) -> dict[str, float]:
+        """Teacher-forced per-field accuracy and waypoint L2: argmax tokens at the supervised
+        positions decoded and parsed with the same parser as the policy."""
+        tok = self.processor.tokenizer
+        pred = logits[:, :-1].argmax(-1)
+        gold = labels[:, 1:]
+        scores: dict[str, list] = {}
+        for p_row, g_row in zip(pred, gold):
+            m = g_row != -100
+            p_text = tok.decode(p_row[m].tolist(), skip_special_tokens=True)
+            g_text = tok.decode(g_row[m].tolist(), skip_special_tokens=True)
+            p, g = parse_answer(p_text, self.variant), parse_answer(g_text, self.variant)
+            for f in self.variant.fields:
+                scores.setdefault(f"acc_{f}", []).append(float(getattr(p, f) == getattr(g, f)))
+            scores.setdefault("waypoint_l2", []).append(float(np.linalg.norm(p.waypoints_body - g.waypoints_body, axis=1).mean()))
+            scores.setdefault("parse_ok", []).append(float(p.parse_ok))
+        return {k: float(np.mean(v)) for k, v in scores.items()}
+
+    # ---------------------------------------------------------------- optimizer
+    def configure_optimizers(self):
+        params = [p for p in self.model.parameters() if p.requires_grad]
+        if not params:
+            raise ValueError("no trainable parameters (check finetune / LoRA targets)")
+        opt = torch.optim.AdamW(params, lr=self.lr, weight_decay=self.weight_decay, betas=tuple(self.betas))
+        total = max(1, int(self.trainer.estimated_stepping_batches))
+        warmup = int(math.ceil(self.warmup_ratio * total))
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, warmup))
+        return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
+
+    # ------------------------------------------------------------- checkpoints
+    def trainable_names(self) -> set[str]:
+        return {f"model.{n}" for n, p in self.model.named_parameters() if p.requires_grad}
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """Keep only the trainable weights (the adapter) next to the optimizer state."""
+        keep = self.trainable_names()
+        checkpoint["state_dict"] = {k: v for k, v in checkpoint["state_dict"].items() if k in keep}
+        checkpoint["dbfly_trainable_only"] = True
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """Fill the frozen weights from the base model so the strict load succeeds."""
+        if checkpoint.get("dbfly_trainable_only"):
+            full = self.state_dict()
+            full.update(checkpoint["state_dict"])
+            checkpoint["state_dict"] = full
