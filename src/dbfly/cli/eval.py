@@ -18,6 +18,10 @@ from .common import log, run_dir, run_hydra, write_json
 
 
 def build_policy(cfg: DictConfig):
+    if cfg.policy.name == "vlm":  # a model directory (+ adapter), prompts and stop of the variant
+        from ..model.factory import vlm_policy
+
+        return vlm_policy(cfg)
     pol_cfg = OmegaConf.to_container(cfg.policy, resolve=True)
     pol_cfg.pop("name", None)
     policy = instantiate(pol_cfg)

@@ -1,0 +1,17 @@
+# The paper's recipe (section 5.1): 2 epochs, batch 1, 16 accumulation steps, lr 1e-4,
+# warmup ratio 0.1, cosine decay, AdamW.
+lr: 1.0e-4
+weight_decay: 0.0
+warmup_ratio: 0.1
+batch_size: 1
+accumulate_grad_batches: 16
+max_epochs: 2
+val_fraction: 0.05  # held-out slice of train (whole episodes) for validation
+max_train_samples: null  # cap (counted in the run's report) for CPU-sized runs
+max_val_samples: 64
+num_workers: 0
+activation_checkpointing: false
+max_length: null
+resume: null  # a Lightning checkpoint (adapter + optimizer state) to resume from
+eval_after: true  # closed-loop evaluation on the test splits after training
+eval_splits: all

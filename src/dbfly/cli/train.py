@@ -1,0 +1,111 @@
+"""`dbfly-train`: fine-tune a variant, then evaluate it closed-loop on the test splits.
+
+    dbfly-train variant=full data.root=DIR                      # tiny model on CPU
+    dbfly-train variant=wo_corr model=qwen3vl_8b model.path=CKPT trainer=gpu data=uav_vln_fov data.root=DATA
+    dbfly-train merge model=qwen3vl_8b model.path=CKPT +adapter=RUN/adapter +out=MERGED
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from .common import log, run_dir, run_hydra, write_json
+
+
+def export_weights(module, processor, out: Path, finetune: str) -> Path:
+    """LoRA: the adapter with save_pretrained; full fine-tuning: the whole model + processor."""
+    target = out / ("adapter" if finetune == "lora" else "model")
+    module.model.save_pretrained(target)
+    processor.save_pretrained(target)
+    return target
+
+
+def cmd_train(cfg: DictConfig) -> dict:
+    import lightning as L
+    from hydra.utils import instantiate
+
+    from ..model.datamodule import DBFlyDataModule
+    from ..model.factory import load, vlm_policy
+    from ..model.module import DBFlyModule, apply_finetuning
+    from ..variants import variant_from_config
+
+    out = run_dir()
+    L.seed_everything(int(cfg.seed), workers=True)
+    variant = variant_from_config(cfg.variant)
+    model, processor = load(cfg)
+    model = apply_finetuning(model, cfg.model.finetune, OmegaConf.to_container(cfg.model.lora))
+    t = cfg.train
+    dm = DBFlyDataModule(cfg.data.root, variant, processor, processor.tokenizer.pad_token_id, int(cfg.model.image_size),
+                         preset=cfg.deliberation.preset, overrides=OmegaConf.to_container(cfg.deliberation.overrides),
+                         seed=int(cfg.seed), batch_size=int(t.batch_size), val_fraction=float(t.val_fraction),
+                         max_train_samples=t.max_train_samples, max_val_samples=t.max_val_samples,
+                         num_workers=int(t.num_workers), skip_invalid=bool(cfg.data.skip_invalid),
+                         meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals))
+    module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
+                         warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing))
+    from lightning.pytorch.callbacks import ModelCheckpoint
+    from lightning.pytorch.loggers import CSVLogger
+
+    ckpt = ModelCheckpoint(dirpath=out / "checkpoints", save_last=True, save_top_k=0)
+    trainer = instantiate(cfg.trainer, callbacks=[ckpt], logger=CSVLogger(out, name="logs"))
+    dm.setup("fit")
+    log.info("training samples: %s", json.dumps({k: v for k, v in dm.report.items() if k != "load_report"}))
+    trainer.fit(module, datamodule=dm, ckpt_path=t.resume)
+    weights = export_weights(module, processor, out, cfg.model.finetune)
+    summary = {"variant": variant.name, "weights": str(weights), "data": dm.report,
+               "train_loss": float(trainer.callback_metrics.get("train/loss", float("nan"))),
+               "val": {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")},
+               "global_step": int(trainer.global_step)}
+    write_json(out / "train_summary.json", summary)
+    if t.eval_after:
+        from ..evaluation.runner import evaluate, print_table, resolve_splits
+        from .eval import build_settings, sim_factory
+
+        policy = vlm_policy(cfg, module.model, processor, variant)
+        metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, resolve_splits(t.eval_splits), out, build_settings(cfg),
+                           thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir,
+                           progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol, n_boot=int(cfg.eval.n_boot),
+                           seed=int(cfg.seed))
+        summary["metrics"] = {k: {m: v.get(m) for m in ("SR", "OSR", "NE", "SPL")} for k, v in metrics.items()}
+        summary["policy_stats"] = dict(policy.stats)
+        write_json(out / "train_summary.json", summary)
+        print(f"variant: {variant.name}")
+        print_table(metrics)
+    print(f"weights in {weights}; records and metrics.json in {out}")
+    return summary
+
+
+def cmd_merge(cfg: DictConfig) -> Path:
+    """Merge a LoRA adapter into the base model and save a deployable checkpoint."""
+    from peft import PeftModel
+
+    from ..model.factory import load
+
+    if not cfg.get("adapter") or not cfg.get("out"):
+        sys.exit("dbfly-train merge: give +adapter=<adapter dir> and +out=<output dir>")
+    model, processor = load(cfg)
+    merged = PeftModel.from_pretrained(model, cfg.adapter).merge_and_unload()
+    out = Path(cfg.out)
+    merged.save_pretrained(out)
+    processor.save_pretrained(out)
+    print(f"merged checkpoint written to {out}")
+    return out
+
+
+def task(cfg: DictConfig):
+    return {"train": cmd_train, "merge": cmd_merge}[cfg.command](cfg)
+
+
+def main() -> None:
+    args = sys.argv[1:]
+    cmd = "train"
+    if args and args[0] in ("train", "merge"):
+        cmd = args.pop(0)
+    run_hydra(task, args, "dbfly-train", [f"command={cmd}"], config_name="train_app")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,40 @@
+"""Model and policy construction from the config (shared by dbfly-train and dbfly-eval)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+
+def model_path(cfg: DictConfig) -> Path:
+    """The model directory: a local checkpoint, or the tiny model built once into the cache."""
+    if cfg.model.path:
+        return Path(cfg.model.path)
+    if cfg.model.name != "tiny":
+        raise ValueError(f"model={cfg.model.name} needs model.path=<local checkpoint directory> (nothing is downloaded)")
+    from .tiny import ensure_tiny_model
+
+    return ensure_tiny_model(cfg.paths.cache_dir, seed=int(cfg.model.seed), image_size=int(cfg.model.image_size))
+
+
+def load(cfg: DictConfig, adapter: str | None = None):
+    """(model, processor) from model.path (+ an optional LoRA adapter, not merged)."""
+    from .loading import load_model_and_processor
+
+    model, processor = load_model_and_processor(model_path(cfg), dtype=cfg.model.dtype, device=cfg.model.device)
+    if adapter:
+        from peft import PeftModel
+
+        model = PeftModel.from_pretrained(model, adapter, is_trainable=False)
+    return model, processor
+
+
+def vlm_policy(cfg: DictConfig, model=None, processor=None, variant=None):
+    from ..policy.vlm import VLMPolicy
+    from ..variants import variant_from_config
+
+    if model is None:
+        model, processor = load(cfg, cfg.policy.get("adapter"))
+    return VLMPolicy(model, processor, variant or variant_from_config(cfg.variant), image_size=int(cfg.model.image_size),
+                     decoding=cfg.policy.decoding, max_new_tokens=int(cfg.policy.max_new_tokens),
+                     decimals=int(cfg.decimals))
