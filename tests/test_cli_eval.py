@@ -39,3 +39,15 @@ def test_eval_detector_stop_and_metrics_command(tiny_bench, tmp_path):
     dbfly_eval("metrics", f"hydra.run.dir={tmp_path}")
     again = json.loads((tmp_path / "metrics.json").read_text())
     assert again["test"]["SR"] == first["test"]["SR"] and again["test"]["N"] == first["test"]["N"]
+
+
+def test_compare_command(tiny_bench, tmp_path):
+    for p in ("expert", "fixed"):
+        dbfly_eval(f"policy={p}", f"data.root={tiny_bench}", "data.split=test", "eval.rerun=none", "eval.progress=false",
+                   f"hydra.run.dir={tmp_path / p}")
+    dbfly_eval("compare", f"+a={tmp_path / 'expert'}", f"+b={tmp_path / 'fixed'}", f"hydra.run.dir={tmp_path / 'cmp'}")
+    res = json.loads((tmp_path / "cmp" / "comparison.json").read_text())["splits"]["test"]["SR"]
+    a = [json.loads(x)["success"] for x in (tmp_path / "expert" / "records" / "test.jsonl").read_text().splitlines()]
+    b = [json.loads(x)["success"] for x in (tmp_path / "fixed" / "records" / "test.jsonl").read_text().splitlines()]
+    assert res["diff"] == pytest.approx(100.0 * (sum(a) - sum(b)) / len(a))
+    assert res["only_a"] == sum(1 for x in a if x) - sum(1 for x, y in zip(a, b) if x and y)

@@ -207,3 +207,20 @@ def test_fixed_and_random_are_weak(test_eps, tmp_path):
     fixed, _ = run(FixedPolicy(), test_eps, tmp_path, "f")
     assert not any(r["success"] for r in fixed.values())
     assert Counter(r["end_reason"] for r in fixed.values()).keys() <= {"no_progress", "collision", "step_limit"}
+
+
+@pytest.mark.slow
+def test_expert_upper_bound_on_small_benchmark(tmp_path):
+    """The protocol check of issue 3 at the demo scale: expert SR >= 95% on every split."""
+    import yaml
+    from pathlib import Path
+
+    from dbfly.sim.benchmark import generate_benchmark
+
+    cfg = yaml.safe_load((Path(__file__).resolve().parents[1] / "conf" / "benchmark" / "small.yaml").read_text())
+    cfg["splits"] = {k: v for k, v in cfg["splits"].items() if k != "train"}
+    generate_benchmark(cfg, tmp_path / "small")
+    m = evaluate(ExpertPolicy(), lambda: ProceduralSimulator(), tmp_path / "small", ["test", "unobject", "unscene"],
+                 tmp_path / "run", EvalSettings(), progress=False, n_boot=200)
+    for split in ("test", "unobject", "unscene"):
+        assert m[split]["SR"] >= 95.0, (split, m[split]["end_reasons"])

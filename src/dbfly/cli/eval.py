@@ -4,7 +4,8 @@
     dbfly-eval policy=random data.root=DIR data.split=test eval.batch_size=1
     dbfly-eval policy=fixed stop=detector data.root=DIR eval.rerun=failures
     dbfly-eval policy=expert data.root=DIR eval.num_shards=4 eval.shard_index=2 hydra.run.dir=RUN
-    dbfly-eval command=metrics hydra.run.dir=RUN            # merge shards / recompute metrics
+    dbfly-eval metrics hydra.run.dir=RUN                    # merge shards / recompute metrics
+    dbfly-eval compare +a=RUN_A +b=RUN_B                    # paired SR/SPL difference on the same episodes
 """
 from __future__ import annotations
 
@@ -53,6 +54,8 @@ def task(cfg: DictConfig):
     from ..evaluation.metrics import write_metrics
 
     out = run_dir()
+    if cfg.command == "compare":
+        return compare(cfg, out)
     if cfg.command == "metrics":
         metrics = metrics_from_run(out, cfg.eval.protocol, int(cfg.eval.n_boot), int(cfg.seed))
         write_metrics(out, metrics)
@@ -68,10 +71,28 @@ def task(cfg: DictConfig):
     return metrics
 
 
+def compare(cfg: DictConfig, out):
+    """Paired comparison of two runs on the same episodes: SR difference with its interval."""
+    from ..evaluation.metrics import load_records, paired_comparison
+
+    if not cfg.get("a") or not cfg.get("b"):
+        sys.exit("dbfly-eval compare: give +a=<run dir> +b=<run dir>")
+    ra, rb = load_records(cfg.a), load_records(cfg.b)
+    res = {}
+    for split in sorted(set(ra) & set(rb)):
+        res[split] = {m: paired_comparison(ra[split], rb[split], metric=m, n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
+                      for m in ("SR", "SPL")}
+        sr = res[split]["SR"]
+        print(f"{split:9s} N={sr['N']:4d}  SR a-b = {sr['diff']:+.2f} pp  95% CI [{sr['ci'][0]:+.2f}, {sr['ci'][1]:+.2f}]"
+              f"  only a: {sr['only_a']}  only b: {sr['only_b']}  McNemar p = {sr['p_value']:.3g}")
+    write_json(out / "comparison.json", {"a": str(cfg.a), "b": str(cfg.b), "splits": res})
+    return res
+
+
 def main() -> None:
     args = sys.argv[1:]
     cmd = "evaluate"
-    if args and args[0] in ("evaluate", "metrics"):
+    if args and args[0] in ("evaluate", "metrics", "compare"):
         cmd = args.pop(0)
     run_hydra(task, args, "dbfly-eval", [f"command={cmd}"], config_name="eval_app")
 

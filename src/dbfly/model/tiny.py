@@ -1,0 +1,406 @@
+"""A tiny Qwen3-VL-architecture model, built locally (no downloads), for CPU tests and the demo.
+
+:func:`build_tiny_model` writes a complete Hugging Face model directory (weights, config,
+generation config, tokenizer, processor with chat template) that loads with the same
+``from_pretrained`` code as a real Qwen3-VL checkpoint (:mod:`dbfly.model.loading`).
+:func:`ensure_tiny_model` builds it once per setting hash into a cache directory.
+
+What is in it
+- Model: ``Qwen3VLForConditionalGeneration`` with a small ``Qwen3VLConfig`` (see
+  :data:`TINY_DEFAULTS`; every key can be overridden through ``**size_overrides``).
+  Random weights, deterministic given the seed (``torch.manual_seed`` before init).
+  The text RoPE is Qwen3-VL's interleaved M-RoPE: ``mrope_section`` must sum to
+  ``head_dim // 2`` (checked here).
+- Tokenizer: a byte-level BPE trained with the ``tokenizers`` library on the project's
+  own prompts and answers (every variant's system/user prompts over the 4 priors, the 4
+  corridor states and templated instructions, plus many serialized answers with random
+  fields and waypoints, 4 decimals), followed by Qwen's 14 special tokens in Qwen's order.
+  Pre-tokenization is Qwen2's regex with one change: a number with its sign and decimals
+  ("-0.0645", optionally after one space) is a single pre-token, so BPE can learn compact
+  number pieces (Qwen itself splits digits one by one). It is saved as a plain
+  ``TokenizersBackend`` (= ``PreTrainedTokenizerFast``) so that ``tokenizer.json`` loads
+  verbatim: transformers 5's ``Qwen2Tokenizer`` would rebuild the pre-tokenizer with
+  Qwen's digit-splitting regex and silently change the tokenization.
+- Processor: ``Qwen3VLProcessor`` = Qwen2-VL image processor (patch 16, temporal patch 2,
+  merge 2, mean/std 0.5 as Qwen3-VL) with min_pixels = max_pixels = image_size**2, so a
+  square image of any size becomes image_size x image_size: (image_size/32)**2 visual
+  tokens (4 for 64); a Qwen3-VL video processor with the same patch settings (the
+  processor's constructor takes one); the Qwen3-VL chat template (:data:`CHAT_TEMPLATE`).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "TINY_DEFAULTS", "QWEN_SPECIAL_TOKENS", "CHAT_TEMPLATE", "PRETOKENIZE_REGEX", "STAMP_FILE",
+    "tiny_settings", "tiny_hash", "build_corpus", "build_tokenizer", "build_processor",
+    "build_config", "build_tiny_model", "ensure_tiny_model",
+]
+
+FORMAT_VERSION = 1  # bump when the builder changes what it writes
+STAMP_FILE = "dbfly_tiny.json"
+
+# Qwen2/2.5/3-VL special tokens, in Qwen's id order (151643..151656 in the real vocab).
+QWEN_SPECIAL_TOKENS: tuple[str, ...] = (
+    "<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|object_ref_start|>", "<|object_ref_end|>",
+    "<|box_start|>", "<|box_end|>", "<|quad_start|>", "<|quad_end|>", "<|vision_start|>",
+    "<|vision_end|>", "<|vision_pad|>", "<|image_pad|>", "<|video_pad|>",
+)
+
+TINY_DEFAULTS: dict[str, Any] = {
+    # tokenizer: total size including the 14 special tokens
+    "vocab_size": 2048,
+    "corpus_answers": 3000,
+    # text model
+    "hidden_size": 64,
+    "num_hidden_layers": 2,
+    "num_attention_heads": 4,
+    "num_key_value_heads": 2,
+    "head_dim": 16,
+    "intermediate_size": 192,
+    "rope_theta": 5_000_000.0,
+    "mrope_section": [4, 2, 2],  # sums to head_dim // 2
+    "max_position_embeddings": 4096,
+    # vision model
+    "vision_depth": 2,
+    "vision_hidden_size": 32,
+    "vision_num_heads": 2,
+    "vision_intermediate_size": 64,
+    "deepstack_visual_indexes": [0, 1],  # vision layers < depth, count <= text layers
+    "num_position_embeddings": 64,  # learned 8x8 position grid (interpolated per image)
+}
+
+# Qwen2-VL's pre-tokenizer regex, with numbers (sign, digits, decimals) kept whole, and "-"
+# left to a following number rather than to the punctuation before it.
+PRETOKENIZE_REGEX = (
+    r"""(?i:'s|'t|'re|'ve|'m|'ll|'d)"""
+    r"""| ?-?\p{N}+(?:\.\p{N}+)?"""
+    r"""|[^\r\n\p{L}\p{N}]?\p{L}+"""
+    r"""| ?(?:[^\s\p{L}\p{N}\-]|-(?!\p{N}))+[\r\n]*"""
+    r"""|\s*[\r\n]+|\s+(?!\S)|\s+"""
+)
+
+# The Qwen3-VL instruct template without the tool branches: system text (string or list
+# of text parts), user/assistant content as a string or a list of image/video/text parts,
+# "<|im_start|>assistant\n" on add_generation_prompt. No default system prompt (Qwen3-VL
+# adds none).
+CHAT_TEMPLATE = (
+    "{%- set image_count = namespace(value=0) -%}"
+    "{%- set video_count = namespace(value=0) -%}"
+    "{%- for message in messages -%}"
+    "{{- '<|im_start|>' + message['role'] + '\\n' -}}"
+    "{%- if message['content'] is string -%}"
+    "{{- message['content'] -}}"
+    "{%- else -%}"
+    "{%- for content in message['content'] -%}"
+    "{%- if content['type'] == 'image' or 'image' in content or 'image_url' in content -%}"
+    "{%- set image_count.value = image_count.value + 1 -%}"
+    "{%- if add_vision_id -%}{{- 'Picture ' + image_count.value|string + ': ' -}}{%- endif -%}"
+    "{{- '<|vision_start|><|image_pad|><|vision_end|>' -}}"
+    "{%- elif content['type'] == 'video' or 'video' in content -%}"
+    "{%- set video_count.value = video_count.value + 1 -%}"
+    "{%- if add_vision_id -%}{{- 'Video ' + video_count.value|string + ': ' -}}{%- endif -%}"
+    "{{- '<|vision_start|><|video_pad|><|vision_end|>' -}}"
+    "{%- elif 'text' in content -%}"
+    "{{- content['text'] -}}"
+    "{%- endif -%}"
+    "{%- endfor -%}"
+    "{%- endif -%}"
+    "{{- '<|im_end|>\\n' -}}"
+    "{%- endfor -%}"
+    "{%- if add_generation_prompt -%}"
+    "{{- '<|im_start|>assistant\\n' -}}"
+    "{%- endif -%}"
+)
+
+# Instruction vocabulary beyond the simulator's categories and colours.
+_LANDMARKS = (
+    "near the building", "near the warehouse", "beside the containers", "near the trees",
+    "near the kiosk", "near the tanks", "near the shed", "on the grass", "on the road",
+    "on the pavement", "on the water", "in the yard", "on the path", "on the sand",
+    "on the city street", "by the pond", "by the water", "in the parking lot", "by the river",
+)
+_TEMPLATES = (
+    "Fly to the {colour} {category} {landmark}.",
+    "Fly to the {category} {landmark}.",
+    "Go to the {colour} {category} {landmark}.",
+    "Navigate to the {colour} {category}.",
+    "Approach the {colour} {category} {landmark} and hover above it.",
+    "Find the {colour} {category} {landmark}.",
+)
+
+
+# ----------------------------------------------------------------------------- settings
+
+
+def tiny_settings(seed: int = 0, image_size: int = 64, **size_overrides) -> dict:
+    """The full settings dict (defaults + overrides, validated)."""
+    unknown = sorted(set(size_overrides) - set(TINY_DEFAULTS))
+    if unknown:
+        raise ValueError(f"unknown tiny-model settings {unknown}; known: {sorted(TINY_DEFAULTS)}")
+    s = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in TINY_DEFAULTS.items()}
+    s.update({k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in size_overrides.items()})
+    s["seed"] = int(seed)
+    s["image_size"] = int(image_size)
+    if s["image_size"] <= 0 or s["image_size"] % 32:
+        raise ValueError(f"image_size must be a positive multiple of 32 (patch 16 x merge 2), got {image_size}")
+    if sum(s["mrope_section"]) != s["head_dim"] // 2 or len(s["mrope_section"]) != 3:
+        raise ValueError(f"mrope_section {s['mrope_section']} must be 3 ints summing to head_dim//2 = {s['head_dim'] // 2}")
+    # interleaved M-RoPE: H and W take frequencies 1,4,7.. / 2,5,8.. below 3*section
+    if 3 * max(s["mrope_section"][1:]) > s["head_dim"] // 2 + 1:
+        raise ValueError(f"mrope_section {s['mrope_section']}: H/W sections too large for head_dim {s['head_dim']}")
+    if s["num_attention_heads"] % s["num_key_value_heads"]:
+        raise ValueError("num_attention_heads must be a multiple of num_key_value_heads")
+    if s["vision_hidden_size"] % s["vision_num_heads"] or (s["vision_hidden_size"] // s["vision_num_heads"]) % 4:
+        raise ValueError("vision head dim (vision_hidden_size / vision_num_heads) must be a multiple of 4 (axial 2D RoPE)")
+    ds = s["deepstack_visual_indexes"]
+    if any(not 0 <= i < s["vision_depth"] for i in ds) or len(ds) > s["num_hidden_layers"]:
+        raise ValueError(f"deepstack_visual_indexes {ds}: each < vision_depth={s['vision_depth']}, "
+                         f"at most num_hidden_layers={s['num_hidden_layers']} of them")
+    if int(round(s["num_position_embeddings"] ** 0.5)) ** 2 != s["num_position_embeddings"]:
+        raise ValueError("num_position_embeddings must be a square")
+    if s["vocab_size"] < 256 + len(QWEN_SPECIAL_TOKENS) + 64:
+        raise ValueError(f"vocab_size {s['vocab_size']} too small")
+    return s
+
+
+def _versions() -> dict:
+    import tokenizers
+    import torch
+    import transformers
+
+    return {"transformers": transformers.__version__, "tokenizers": tokenizers.__version__,
+            "torch": torch.__version__.split("+")[0]}
+
+
+def tiny_hash(settings: dict, corpus_sha: "str | None" = None) -> str:
+    """12-hex hash of the settings, the builder version, the library versions and the corpus."""
+    if corpus_sha is None:
+        corpus_sha = _corpus_sha(build_corpus(settings["seed"], settings["corpus_answers"]))
+    payload = {"settings": settings, "format": FORMAT_VERSION, "versions": _versions(), "corpus": corpus_sha}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def _corpus_sha(corpus: list[str]) -> str:
+    h = hashlib.sha256()
+    for t in corpus:
+        h.update(t.encode())
+        h.update(b"\x00")
+    return h.hexdigest()
+
+
+# ----------------------------------------------------------------------------- corpus
+
+
+def _random_waypoints(rng: np.random.Generator) -> np.ndarray:
+    scale = rng.choice([0.05, 0.3, 1.0, 3.0], p=[0.2, 0.3, 0.35, 0.15])
+    steps = rng.normal(0.0, 1.0, (5, 3)) * scale
+    if rng.random() < 0.5:
+        steps[:, 0] = np.abs(steps[:, 0])  # mostly forward
+    return np.clip(np.cumsum(steps, axis=0), -60.0, 60.0)
+
+
+def build_corpus(seed: int = 0, n_answers: int = 3000) -> list[str]:
+    """Training texts: every variant's system prompt, user prompts (all priors x corridor
+    states over templated instructions) and `n_answers` serialized answers (random valid
+    fields, random waypoints, 4 decimals). Deterministic in `seed`."""
+    from dbfly.policy.decision import ACTIONS, CORRIDOR_STATES, DIAGNOSES, DIRECTIONS
+    from dbfly.prompting import serialize_answer, system_prompt, user_prompt
+    from dbfly.sim.world import COLOURS, OBJECT_CATEGORIES
+    from dbfly.variants import VARIANTS
+
+    rng = np.random.default_rng([seed, 0x7179])
+    cats, cols = list(OBJECT_CATEGORIES), list(COLOURS)
+    out: list[str] = []
+    variants = list(VARIANTS.values())
+    for v in variants:
+        out += [system_prompt(v)] * 4
+    instructions = []
+    for _ in range(240):
+        t = _TEMPLATES[rng.integers(len(_TEMPLATES))]
+        instructions.append(t.format(colour=cols[rng.integers(len(cols))], category=cats[rng.integers(len(cats))],
+                                     landmark=_LANDMARKS[rng.integers(len(_LANDMARKS))]))
+    for k, ins in enumerate(instructions):
+        v = variants[k % len(variants)]
+        prior = DIRECTIONS[k % len(DIRECTIONS)]
+        corr = CORRIDOR_STATES[(k // len(DIRECTIONS)) % len(CORRIDOR_STATES)]
+        out.append(user_prompt(ins, prior, corr, v))
+    for _ in range(n_answers):
+        v = variants[rng.integers(len(variants))]
+        out.append(serialize_answer(
+            DIRECTIONS[rng.integers(len(DIRECTIONS))], DIAGNOSES[rng.integers(len(DIAGNOSES))],
+            ACTIONS[rng.integers(len(ACTIONS))], bool(rng.random() < 0.2), _random_waypoints(rng), v, decimals=4))
+    return out
+
+
+# ----------------------------------------------------------------------------- tokenizer
+
+
+def build_tokenizer(settings: dict, corpus: "list[str] | None" = None):
+    """The trained tokenizer wrapped as a transformers ``PreTrainedTokenizerFast``."""
+    from tokenizers import Regex, Tokenizer, decoders, models, normalizers, pre_tokenizers, trainers
+    from tokenizers import AddedToken
+    from transformers import PreTrainedTokenizerFast
+
+    if corpus is None:
+        corpus = build_corpus(settings["seed"], settings["corpus_answers"])
+    tok = Tokenizer(models.BPE(unk_token=None, fuse_unk=False, byte_fallback=False))
+    tok.normalizer = normalizers.NFC()
+    tok.pre_tokenizer = pre_tokenizers.Sequence([
+        pre_tokenizers.Split(Regex(PRETOKENIZE_REGEX), behavior="isolated", invert=False),
+        pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False),
+    ])
+    tok.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=settings["vocab_size"] - len(QWEN_SPECIAL_TOKENS),
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False, min_frequency=2, special_tokens=[],
+    )
+    tok.train_from_iterator(corpus, trainer=trainer)
+    n_base = tok.get_vocab_size()
+    tok.add_special_tokens([AddedToken(t, special=True, normalized=False) for t in QWEN_SPECIAL_TOKENS])
+    ids = [tok.token_to_id(t) for t in QWEN_SPECIAL_TOKENS]
+    if ids != list(range(n_base, n_base + len(ids))):
+        raise RuntimeError(f"special tokens got unexpected ids {ids}")
+    hf = PreTrainedTokenizerFast(
+        tokenizer_object=tok,
+        eos_token="<|im_end|>", pad_token="<|endoftext|>", unk_token=None, bos_token=None,
+        extra_special_tokens=list(QWEN_SPECIAL_TOKENS[1:]),
+        model_max_length=settings["max_position_embeddings"],
+        padding_side="right", clean_up_tokenization_spaces=False, split_special_tokens=False,
+    )
+    hf.chat_template = CHAT_TEMPLATE
+    return hf
+
+
+# ----------------------------------------------------------------------------- processor
+
+
+def build_processor(tokenizer, settings: dict):
+    from transformers import Qwen2VLImageProcessor, Qwen3VLProcessor, Qwen3VLVideoProcessor
+
+    pixels = settings["image_size"] ** 2
+    common = dict(patch_size=16, temporal_patch_size=2, merge_size=2,
+                  image_mean=[0.5, 0.5, 0.5], image_std=[0.5, 0.5, 0.5])
+    image_processor = Qwen2VLImageProcessor(size={"shortest_edge": pixels, "longest_edge": pixels}, **common)
+    video_processor = Qwen3VLVideoProcessor(size={"shortest_edge": pixels, "longest_edge": 4 * pixels}, **common)
+    return Qwen3VLProcessor(image_processor=image_processor, tokenizer=tokenizer,
+                            video_processor=video_processor, chat_template=CHAT_TEMPLATE)
+
+
+# ----------------------------------------------------------------------------- model
+
+
+def build_config(settings: dict, tokenizer):
+    from transformers import Qwen3VLConfig
+
+    tid = tokenizer.convert_tokens_to_ids
+    s = settings
+    return Qwen3VLConfig(
+        text_config=dict(
+            vocab_size=len(tokenizer), hidden_size=s["hidden_size"], intermediate_size=s["intermediate_size"],
+            num_hidden_layers=s["num_hidden_layers"], num_attention_heads=s["num_attention_heads"],
+            num_key_value_heads=s["num_key_value_heads"], head_dim=s["head_dim"],
+            max_position_embeddings=s["max_position_embeddings"],
+            rope_parameters={"rope_type": "default", "rope_theta": float(s["rope_theta"]),
+                             "mrope_section": list(s["mrope_section"]), "mrope_interleaved": True},
+            bos_token_id=tid("<|endoftext|>"), eos_token_id=tid("<|im_end|>"),
+            dtype="float32",
+        ),
+        vision_config=dict(
+            depth=s["vision_depth"], hidden_size=s["vision_hidden_size"], num_heads=s["vision_num_heads"],
+            intermediate_size=s["vision_intermediate_size"], out_hidden_size=s["hidden_size"],
+            patch_size=16, temporal_patch_size=2, spatial_merge_size=2,
+            deepstack_visual_indexes=list(s["deepstack_visual_indexes"]),
+            num_position_embeddings=s["num_position_embeddings"],
+        ),
+        image_token_id=tid("<|image_pad|>"), video_token_id=tid("<|video_pad|>"),
+        vision_start_token_id=tid("<|vision_start|>"), vision_end_token_id=tid("<|vision_end|>"),
+        tie_word_embeddings=True,
+        dtype="float32",
+    )
+
+
+def build_tiny_model(out_dir: "str | os.PathLike", seed: int = 0, image_size: int = 64, **size_overrides) -> Path:
+    """Build the tiny model, tokenizer and processor and save them into `out_dir`.
+
+    Writes the usual Hugging Face files plus ``dbfly_tiny.json`` (settings, hash,
+    library versions, parameter count). Deterministic: same arguments -> identical
+    weights and tokenizer files. Returns `out_dir` as a Path.
+    """
+    import torch
+    from transformers import GenerationConfig, Qwen3VLForConditionalGeneration
+
+    settings = tiny_settings(seed, image_size, **size_overrides)
+    corpus = build_corpus(settings["seed"], settings["corpus_answers"])
+    digest = tiny_hash(settings, _corpus_sha(corpus))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    tokenizer = build_tokenizer(settings, corpus)
+    processor = build_processor(tokenizer, settings)
+    config = build_config(settings, tokenizer)
+
+    tid = tokenizer.convert_tokens_to_ids
+    with torch.random.fork_rng(devices=[]):  # leave the caller's global RNG state alone
+        torch.manual_seed(settings["seed"])
+        model = Qwen3VLForConditionalGeneration(config)
+    model = model.to(torch.float32).eval()
+    model.generation_config = GenerationConfig(
+        bos_token_id=tid("<|endoftext|>"), eos_token_id=[tid("<|im_end|>"), tid("<|endoftext|>")],
+        pad_token_id=tid("<|endoftext|>"), do_sample=False,
+    )
+    model.save_pretrained(out)
+    processor.save_pretrained(out)
+    n_params = sum(p.numel() for p in model.parameters())
+    stamp = {"hash": digest, "settings": settings, "format": FORMAT_VERSION, "versions": _versions(),
+             "n_parameters": int(n_params), "tokenizer_vocab_size": len(tokenizer),
+             "visual_tokens_per_image": (settings["image_size"] // 32) ** 2}
+    (out / STAMP_FILE).write_text(json.dumps(stamp, indent=2, sort_keys=True) + "\n")
+    return out
+
+
+def read_stamp(path: "str | os.PathLike") -> "dict | None":
+    p = Path(path) / STAMP_FILE
+    try:
+        return json.loads(p.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def ensure_tiny_model(cache_dir: "str | os.PathLike", seed: int = 0, image_size: int = 64, **kw) -> Path:
+    """``<cache_dir>/tiny-qwen3vl-<hash>``, built once (into a temp dir, then renamed) and reused."""
+    settings = tiny_settings(seed, image_size, **kw)
+    digest = tiny_hash(settings)
+    cache = Path(cache_dir)
+    cache.mkdir(parents=True, exist_ok=True)
+    final = cache / f"tiny-qwen3vl-{digest}"
+    stamp = read_stamp(final)
+    if stamp is not None and stamp.get("hash") == digest:
+        return final
+    tmp = Path(tempfile.mkdtemp(prefix=f".tiny-qwen3vl-{digest}-", dir=cache))
+    try:
+        build_tiny_model(tmp, seed=seed, image_size=image_size, **kw)
+        if final.exists():  # a broken or partial directory (no valid stamp): replace it
+            stamp = read_stamp(final)
+            if stamp is not None and stamp.get("hash") == digest:  # another process won the race
+                return final
+            shutil.rmtree(final, ignore_errors=True)
+        try:
+            os.rename(tmp, final)
+        except OSError:
+            stamp = read_stamp(final)
+            if stamp is None or stamp.get("hash") != digest:
+                raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return final
