@@ -3,9 +3,10 @@
 The grammar (:func:`answer_grammar`) accepts exactly the canonical text of
 :func:`dbfly.prompting.serialize_answer` for a variant: the keys, the punctuation, the
 two-space indentation and the line breaks are literals; the enum fields are alternatives of
-their vocabularies; every number is ``-?`` + 1..`max_int_digits` digits + "." + exactly
-`decimals` digits (so |value| < 10**max_int_digits, i.e. < 100 m by default, the bound of
-``parse_answer``'s ``max_abs``); exactly five waypoint lines. Every text it accepts parses
+their vocabularies; every number is ``-?`` + 1..`max_int_digits` digits without a leading
+zero (JSON) + "." + exactly `decimals` digits (so |value| < 10**max_int_digits, i.e. < 100 m
+by default, within ``parse_answer``'s ``max_abs``); exactly five waypoint lines. (A value
+that ``serialize_answer`` rounds to 100.0000 or more is therefore outside the grammar.) Every text it accepts parses
 with :func:`dbfly.prompting.parse_answer` with ``parse_ok`` True ("-0.0000" is allowed and
 parses; ``serialize_answer`` itself never prints it).
 
@@ -17,25 +18,30 @@ the matcher accepted one (it is then terminated) the row is forced to an end tok
 later step (HF pads finished rows anyway when the end ids are generate's ``eos_token_id``).
 Rows are independent. Pass ``eos_token_id=constraint.end_token_ids`` to ``generate``.
 
-Statistics ("generated tokens: free vs constrained"). For every generated position of a row,
+Statistics ("generated tokens: free vs constrained"). Every generated position of a row,
 from its first generated token up to and including the end token (or the last token when
-``max_new_tokens`` cut the answer), the processor records how many tokens the grammar allowed:
+``max_new_tokens`` cut the answer), is counted once, as one of
 
-- ``forced_tokens[i]``: positions where the grammar left exactly one token (or only end
-  tokens): the model had no choice at all;
-- ``choice_tokens[i]``: the other positions (two or more allowed tokens).
+- ``forced_tokens[i]``: the token's text was entirely dictated by the grammar -- it lies
+  inside the text the grammar forced at that point (xgrammar's jump-forward string,
+  :func:`jump_forward_text`), or the grammar allowed a single token (or only end tokens);
+- ``choice_tokens[i]``: the token carried a decision -- (part of) an enum value, a sign, a
+  digit, or a token that runs from forced text into such a choice;
 
-They add up to the row's generated length. ``literal_tokens[i]`` (<= the number of positions
-resolved so far, see :meth:`GrammarLogitsProcessor.finalize`) counts the positions whose
-chosen token's text lay entirely inside the text the grammar forced next (xgrammar's
-jump-forward string, :func:`jump_forward_text`) -- forced positions included: the model chose
-at most how that fixed text was split into tokens. ``content_tokens = positions -
-literal_tokens`` are the tokens that carried a real decision: an enum value, a sign, a digit.
-That is the meaning of constrained decoding here: the model only chooses the enum values and
-the digits; keys, punctuation and whitespace are forced by the grammar (with a BPE vocabulary
-a forced literal often still admits several tokenizations -- a prefix token or a longer
-merge -- so such a position counts as a *choice* under the strict count and as *literal*
-under the text-level count).
+so ``forced_tokens[i] + choice_tokens[i]`` is the row's generated length. That is the meaning
+of constrained decoding here: the model only chooses the enum values and the digits; the
+keys, punctuation and whitespace are forced by the grammar (the model at most picks how a
+forced piece of text is split into tokens). ``single_option_tokens[i]`` (a subset of the
+forced positions) is the strict count: positions where the grammar allowed exactly one token
+(or only end tokens). With a BPE vocabulary a forced literal usually still admits several
+tokens (a shorter prefix token or a longer merge), so the strict count is much smaller --
+e.g. about 20 of 140 tokens of a full answer with the 600-token BPE of the tests, where the
+text-level count gives about half.
+
+Classification happens when the chosen token is seen, i.e. at the next step; a row's last
+token (cut by ``max_new_tokens``) is counted as a choice unless
+:meth:`GrammarLogitsProcessor.finalize` gets generate's output (an end token is always
+classified at once: the grammar allows nothing else).
 """
 from __future__ import annotations
 
@@ -113,7 +119,8 @@ def answer_grammar(variant: "str | Variant", decimals: int = 4, max_int_digits: 
         lines.append(f"{f} ::= " + " | ".join(_lit(x) for x in _ENUMS[f]))
     lines.append('waypoint ::= "    [" num ", " num ", " num "]"')
     frac = f' "." [0-9]{{{decimals}}}' if decimals > 0 else ""
-    ints = "[0-9]" if max_int_digits == 1 else f"[0-9]{{1,{max_int_digits}}}"
+    # no leading zero (JSON): "0" or 1..max_int_digits digits starting with 1-9
+    ints = "[0-9]" if max_int_digits == 1 else f'("0" | [1-9] [0-9]{{0,{max_int_digits - 1}}})'
     lines.append(f'num ::= "-"? {ints}{frac}')
     return "\n".join(lines) + "\n"
 
@@ -155,9 +162,9 @@ class ReplayStats:
     rejected_at: "int | None"  # index of the first rejected token
     completed: bool  # the grammar's root was fully matched after the accepted tokens
     terminated: bool  # an end token was accepted after completion
-    forced: int  # positions with exactly one allowed token (or only end tokens)
-    choice: int  # positions with two or more allowed tokens
-    literal: int  # positions whose token lay entirely in the forced (jump-forward) text
+    forced: int  # positions whose token's text the grammar dictated (see module docstring)
+    choice: int  # the other positions (forced + choice = n_tokens)
+    single_option: int  # forced positions where the grammar allowed exactly one token / only end tokens
 
     @property
     def forced_fraction(self) -> float:
@@ -247,12 +254,12 @@ class AnswerConstraint:
 
     def replay(self, token_ids: Iterable[int]) -> ReplayStats:
         """Feed `token_ids` (generated tokens, without the prompt) to a fresh matcher, counting
-        forced / choice / literal positions as the logits processor would; stops at the first
-        rejected token or at termination."""
+        forced / choice / single-option positions as the logits processor does; stops at the
+        first rejected token or at termination (the rejected token is counted)."""
         m = self.new_matcher()
         bitmask = _xgr().allocate_token_bitmask(1, self.vocab_size)
         ends = set(self.end_token_ids)
-        forced = choice = literal = n = 0
+        forced = choice = single = n = 0
         rejected = None
         for t in token_ids:
             if m.is_terminated():
@@ -262,18 +269,18 @@ class AnswerConstraint:
             allowed = _allowed_ids(bitmask[0], self.vocab_size, limit=len(ends) + 1)
             if len(allowed) == 1 or (allowed and set(allowed) <= ends):
                 forced += 1
-                literal += 1
+                single += 1
+            elif _is_literal(self.decoded_vocab, t, jump_forward_text(m)):
+                forced += 1
             else:
                 choice += 1
-                if _is_literal(self.decoded_vocab, t, m.find_jump_forward_string()):
-                    literal += 1
             n += 1
             if not m.accept_token(t):
                 rejected = n - 1
                 break
         return ReplayStats(n_tokens=n, accepted=rejected is None, rejected_at=rejected,
                            completed=bool(m.is_completed()), terminated=bool(m.is_terminated()),
-                           forced=forced, choice=choice, literal=literal)
+                           forced=forced, choice=choice, single_option=single)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -331,9 +338,10 @@ def forced_fraction(forced: "int | Sequence[int] | GrammarLogitsProcessor",
 
 
 def token_stats(proc: "GrammarLogitsProcessor") -> dict:
-    """Totals of a processor (after generate; see :meth:`GrammarLogitsProcessor.finalize`):
-    generated (= forced + choice), forced, choice, forced_fraction, literal, content
-    (= positions resolved - literal), literal_fraction, rows, completed rows, rejected rows."""
+    """Totals of a processor after generate (call :meth:`GrammarLogitsProcessor.finalize` first
+    for rows cut by max_new_tokens): rows, generated (= forced + choice), forced, choice,
+    forced_fraction, single_option (strict count, subset of forced), unresolved (last
+    positions not yet classified, counted as choice), completed / terminated / rejected rows."""
     return proc.stats()
 
 
@@ -347,7 +355,7 @@ class GrammarLogitsProcessor(LogitsProcessor):
     ``generate``; None takes it from the first call. One instance per ``generate`` call.
 
     Per-row attributes: ``forced_tokens``, ``choice_tokens`` (sum = positions constrained so
-    far = generated length up to and including the end token), ``literal_tokens``,
+    far = generated length up to and including the end token), ``single_option_tokens``,
     ``terminated`` (end token accepted), ``rejected`` (position of a token the matcher refused
     -- only possible if something outside the processor altered the choice; the row is then
     forced to the end token), ``matchers``.
@@ -365,11 +373,11 @@ class GrammarLogitsProcessor(LogitsProcessor):
         self.bitmask = xgr.allocate_token_bitmask(self.batch_size, self.vocab_size)
         self.forced_tokens = [0] * self.batch_size
         self.choice_tokens = [0] * self.batch_size
-        self.literal_tokens = [0] * self.batch_size
+        self.single_option_tokens = [0] * self.batch_size
         self.rejected: "list[int | None]" = [None] * self.batch_size
         self._fed = [0] * self.batch_size  # generated tokens handled per row
         self._done = [False] * self.batch_size  # terminated or rejected: nothing more is fed
-        self._pending: "list[str | None]" = [None] * self.batch_size  # jump-forward text of a choice position
+        self._pending: "list[str | None]" = [None] * self.batch_size  # forced text at a position not yet classified
         self._end_only = _pack(self.end_token_ids, self.bitmask.shape[1])
         self.steps = 0
 
@@ -402,8 +410,9 @@ class GrammarLogitsProcessor(LogitsProcessor):
             return
         jf = self._pending[i]
         if jf is not None:
-            if _is_literal(self.constraint.decoded_vocab, token, jf):
-                self.literal_tokens[i] += 1
+            if _is_literal(self.constraint.decoded_vocab, token, jf):  # counted as a choice so far
+                self.choice_tokens[i] -= 1
+                self.forced_tokens[i] += 1
             self._pending[i] = None
         m = self.matchers[i]
         if not m.accept_token(int(token)):
@@ -443,10 +452,10 @@ class GrammarLogitsProcessor(LogitsProcessor):
             for k, i in enumerate(active):
                 if self._is_forced(allowed[k], counts[k]):
                     self.forced_tokens[i] += 1
-                    self.literal_tokens[i] += 1
-                else:
+                    self.single_option_tokens[i] += 1
+                else:  # provisionally a choice; forced if the chosen token is inside the forced text
                     self.choice_tokens[i] += 1
-                    self._pending[i] = jump_forward_text(self.matchers[i])
+                    self._pending[i] = jump_forward_text(self.matchers[i]) or None
         for i in range(self.batch_size):
             if self._done[i]:  # after termination (or a rejection): only an end token
                 self.bitmask[i] = self._end_only
@@ -464,26 +473,24 @@ class GrammarLogitsProcessor(LogitsProcessor):
 
     def finalize(self, sequences: "torch.Tensor | None" = None) -> "GrammarLogitsProcessor":
         """Feed the tokens generate produced after the last call (the last token of each row)
-        so that ``literal_tokens``, ``completed`` and ``terminated`` are up to date.
+        so that the last position of a row cut by max_new_tokens is classified and
+        ``completed`` / ``terminated`` are up to date.
         `sequences`: generate's output (prompt included). Idempotent."""
         if sequences is not None:
             self._sync(sequences)
         return self
 
     def stats(self) -> dict:
-        gen = sum(self.generated_tokens)
-        forced, choice, literal = sum(self.forced_tokens), sum(self.choice_tokens), sum(self.literal_tokens)
-        unresolved = sum(p is not None for p in self._pending)
+        """Totals over the rows (see :func:`token_stats`)."""
+        forced, choice = sum(self.forced_tokens), sum(self.choice_tokens)
         return {
             "rows": self.batch_size,
-            "generated": gen,
+            "generated": forced + choice,
             "forced": forced,
             "choice": choice,
             "forced_fraction": forced_fraction(forced, choice),
-            "literal": literal,
-            "content": gen - unresolved - literal,
-            "unresolved": unresolved,
-            "literal_fraction": literal / (gen - unresolved) if gen - unresolved else math.nan,
+            "single_option": sum(self.single_option_tokens),
+            "unresolved": sum(p is not None for p in self._pending),
             "completed": sum(self.completed),
             "terminated": sum(self.terminated),
             "rejected": sum(r is not None for r in self.rejected),
