@@ -5,10 +5,10 @@ The grammar (:func:`answer_grammar`) accepts exactly the canonical text of
 two-space indentation and the line breaks are literals; the enum fields are alternatives of
 their vocabularies; every number is ``-?`` + 1..`max_int_digits` digits without a leading
 zero (JSON) + "." + exactly `decimals` digits (so |value| < 10**max_int_digits, i.e. < 100 m
-by default, within ``parse_answer``'s ``max_abs``); exactly five waypoint lines. (A value
-that ``serialize_answer`` rounds to 100.0000 or more is therefore outside the grammar.) Every text it accepts parses
-with :func:`dbfly.prompting.parse_answer` with ``parse_ok`` True ("-0.0000" is allowed and
-parses; ``serialize_answer`` itself never prints it).
+by default, within ``parse_answer``'s ``max_abs``); exactly five waypoint lines (a value
+that ``serialize_answer`` rounds to 100.0000 or more is therefore outside the grammar).
+Every text it accepts parses with :func:`dbfly.prompting.parse_answer` with ``parse_ok``
+True ("-0.0000" is allowed and parses; ``serialize_answer`` itself never prints it).
 
 Decoding (:class:`GrammarLogitsProcessor`): one xgrammar matcher per batch row; at each step
 the row's previously generated token is fed to its matcher, the matcher's token bitmask is
@@ -34,9 +34,9 @@ keys, punctuation and whitespace are forced by the grammar (the model at most pi
 forced piece of text is split into tokens). ``single_option_tokens[i]`` (a subset of the
 forced positions) is the strict count: positions where the grammar allowed exactly one token
 (or only end tokens). With a BPE vocabulary a forced literal usually still admits several
-tokens (a shorter prefix token or a longer merge), so the strict count is much smaller --
-e.g. about 20 of 140 tokens of a full answer with the 600-token BPE of the tests, where the
-text-level count gives about half.
+tokens (a shorter prefix token or a longer merge), so the strict count is much smaller: for
+the canonical tokenization of a full answer with the 600-token BPE of the tests, about 30 of
+140 tokens, where the text-level count gives about 77 forced and 63 choice.
 
 Classification happens when the chosen token is seen, i.e. at the next step; a row's last
 token (cut by ``max_new_tokens``) is counted as a choice unless
@@ -149,7 +149,7 @@ def default_end_token_ids(tokenizer) -> list[int]:
 
 
 _LOCK = threading.Lock()
-_INFO_CACHE: dict[tuple, Any] = {}  # (vocab hash, vocab size, end ids) -> (TokenizerInfo, GrammarCompiler)
+_INFO_CACHE: dict[tuple, Any] = {}  # (vocab hash, vocab size, end ids) -> (TokenizerInfo, GrammarCompiler, decoded vocab | None)
 _GRAMMAR_CACHE: dict[tuple, Any] = {}  # (vocab key, grammar text) -> CompiledGrammar
 CACHE_STATS = {"compiled": 0, "hits": 0}  # for tests / diagnostics
 
@@ -176,8 +176,8 @@ class AnswerConstraint:
 
     `end_token_ids`: the tokens allowed once the answer is complete (default
     :func:`default_end_token_ids`). `vocab_size`: the model's vocabulary (lm_head) size when it
-    differs from the tokenizer's (padding); default ``len(tokenizer)``-compatible size as
-    xgrammar detects it. `backend`: xgrammar's ``apply_token_bitmask_inplace`` backend;
+    differs from the tokenizer's; default the tokenizer's (max id + 1, as xgrammar detects it);
+    score columns beyond the mask are set to -inf (a padded lm_head). `backend`: xgrammar's ``apply_token_bitmask_inplace`` backend;
     "auto" = "cpu" for CPU scores and "torch_native" otherwise.
 
     Compiled grammars are cached per (vocabulary hash, mask size, end ids, grammar text), i.e.
@@ -361,6 +361,8 @@ class GrammarLogitsProcessor(LogitsProcessor):
     forced to the end token), ``matchers``.
     """
 
+    supports_continuous_batching = False  # one matcher per fixed batch row
+
     def __init__(self, constraint: AnswerConstraint, batch_size: int, prompt_length: "int | None" = None):
         xgr = _xgr()
         self.constraint = constraint
@@ -464,7 +466,7 @@ class GrammarLogitsProcessor(LogitsProcessor):
         backend = self.constraint.backend
         if backend == "auto":
             backend = "cpu" if scores.device.type == "cpu" else "torch_native"
-        bitmask = self.bitmask if scores.device.type == "cpu" else self.bitmask.to(scores.device, non_blocking=True)
+        bitmask = self.bitmask if scores.device.type == "cpu" else self.bitmask.to(scores.device)
         xgr.apply_token_bitmask_inplace(scores, bitmask, vocab_size=min(self.vocab_size, scores.shape[-1]),
                                         backend=backend)
         return scores

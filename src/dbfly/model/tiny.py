@@ -42,7 +42,7 @@ import numpy as np
 __all__ = [
     "TINY_DEFAULTS", "QWEN_SPECIAL_TOKENS", "CHAT_TEMPLATE", "PRETOKENIZE_REGEX", "STAMP_FILE",
     "tiny_settings", "tiny_hash", "build_corpus", "build_tokenizer", "build_processor",
-    "build_config", "build_tiny_model", "ensure_tiny_model",
+    "build_config", "build_tiny_model", "ensure_tiny_model", "read_stamp",
 ]
 
 FORMAT_VERSION = 1  # bump when the builder changes what it writes
@@ -154,9 +154,11 @@ def tiny_settings(seed: int = 0, image_size: int = 64, **size_overrides) -> dict
         raise ValueError(f"image_size must be a positive multiple of 32 (patch 16 x merge 2), got {image_size}")
     if sum(s["mrope_section"]) != s["head_dim"] // 2 or len(s["mrope_section"]) != 3:
         raise ValueError(f"mrope_section {s['mrope_section']} must be 3 ints summing to head_dim//2 = {s['head_dim'] // 2}")
-    # interleaved M-RoPE: H and W take frequencies 1,4,7.. / 2,5,8.. below 3*section
-    if 3 * max(s["mrope_section"][1:]) > s["head_dim"] // 2 + 1:
-        raise ValueError(f"mrope_section {s['mrope_section']}: H/W sections too large for head_dim {s['head_dim']}")
+    # interleaved M-RoPE: H takes frequencies 1,4,7,.. and W 2,5,8,.. (section[k] of each) of head_dim//2
+    n_freq, (_, sec_h, sec_w) = s["head_dim"] // 2, s["mrope_section"]
+    if 3 * sec_h - 2 >= n_freq or 3 * sec_w - 1 >= n_freq:
+        raise ValueError(f"mrope_section {s['mrope_section']}: H/W sections too large for head_dim {s['head_dim']} "
+                         f"(interleaved layout needs 3*h-2 < {n_freq} and 3*w-1 < {n_freq})")
     if s["num_attention_heads"] % s["num_key_value_heads"]:
         raise ValueError("num_attention_heads must be a multiple of num_key_value_heads")
     if s["vision_hidden_size"] % s["vision_num_heads"] or (s["vision_hidden_size"] // s["vision_num_heads"]) % 4:
@@ -246,8 +248,7 @@ def build_corpus(seed: int = 0, n_answers: int = 3000) -> list[str]:
 
 def build_tokenizer(settings: dict, corpus: "list[str] | None" = None):
     """The trained tokenizer wrapped as a transformers ``PreTrainedTokenizerFast``."""
-    from tokenizers import Regex, Tokenizer, decoders, models, normalizers, pre_tokenizers, trainers
-    from tokenizers import AddedToken
+    from tokenizers import AddedToken, Regex, Tokenizer, decoders, models, normalizers, pre_tokenizers, trainers
     from transformers import PreTrainedTokenizerFast
 
     if corpus is None:
@@ -389,6 +390,7 @@ def ensure_tiny_model(cache_dir: "str | os.PathLike", seed: int = 0, image_size:
     tmp = Path(tempfile.mkdtemp(prefix=f".tiny-qwen3vl-{digest}-", dir=cache))
     try:
         build_tiny_model(tmp, seed=seed, image_size=image_size, **kw)
+        os.chmod(tmp, 0o755)  # mkdtemp makes it private
         if final.exists():  # a broken or partial directory (no valid stamp): replace it
             stamp = read_stamp(final)
             if stamp is not None and stamp.get("hash") == digest:  # another process won the race
