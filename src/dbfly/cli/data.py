@@ -36,7 +36,8 @@ def _load(cfg: DictConfig, split: str):
 
 
 def _install_renderer(cfg: DictConfig) -> None:
-    """Procedural episodes carry scene.json: render their views lazily at the configured size."""
+    """Procedural episodes carry scene.json: render their views lazily at the configured size
+    (the same size the simulator renders in closed loop)."""
     from ..data.uav_vln_fov import set_scene_renderer
     from ..sim.scene_io import scene_renderer
 

@@ -32,7 +32,10 @@ def cmd_train(cfg: DictConfig) -> dict:
     from ..model.module import DBFlyModule, apply_finetuning
     from ..variants import variant_from_config
 
+    from .data import _install_renderer
+
     out = run_dir()
+    _install_renderer(cfg)  # procedural episodes render their views from scene.json
     L.seed_everything(int(cfg.seed), workers=True)
     variant = variant_from_config(cfg.variant)
     model, processor = load(cfg)

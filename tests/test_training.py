@@ -1,0 +1,183 @@
+"""Training the variants (tiny model, CPU): loss goes down, checkpoints resume, LoRA targets,
+constrained decoding parses with random weights, train/eval prompts identical, CLI end to end."""
+import json
+import subprocess
+import sys
+
+import lightning as L
+import numpy as np
+import pytest
+import torch
+
+from dbfly.data import load_episodes
+from dbfly.data.samples import build_samples
+from dbfly.evaluation.rollout import EvalSettings, RolloutEngine
+from dbfly.evaluation.records import RecordWriter
+from dbfly.model.datamodule import DBFlyDataModule, sample_messages
+from dbfly.model.loading import load_model_and_processor
+from dbfly.model.module import DBFlyModule, NonFiniteLossError, apply_finetuning, warmup_cosine
+from dbfly.model.tiny import ensure_tiny_model
+from dbfly.policy.base import StepInput
+from dbfly.policy.vlm import VLMPolicy
+from dbfly.sim.procedural import ProceduralSimulator
+from dbfly.variants import PAPER_VARIANTS, VARIANTS, get_variant
+
+
+@pytest.fixture(scope="module")
+def tiny_dir(tmp_path_factory):
+    return ensure_tiny_model(tmp_path_factory.mktemp("cache"), seed=0, image_size=64)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def renderer():
+    from dbfly.data.uav_vln_fov import set_scene_renderer
+    from dbfly.sim.scene_io import scene_renderer
+
+    prev = set_scene_renderer(scene_renderer(128))
+    yield
+    set_scene_renderer(prev)
+
+
+def fresh(tiny_dir, finetune="full"):
+    model, proc = load_model_and_processor(tiny_dir)
+    return apply_finetuning(model, finetune, {"r": 8, "alpha": 16, "dropout": 0.0}), proc
+
+
+def datamodule(bench, variant, proc, n=8, batch_size=4):
+    dm = DBFlyDataModule(str(bench), get_variant(variant), proc, proc.tokenizer.pad_token_id, 64, batch_size=batch_size,
+                         val_fraction=0.0, max_train_samples=n, seed=0)
+    dm.setup("fit")
+    return dm
+
+
+def overfit(module, batch, steps):
+    opt = torch.optim.AdamW([p for p in module.model.parameters() if p.requires_grad], lr=3e-3)
+    module.model.train()
+    losses = []
+    for _ in range(steps):
+        loss = module.model(**batch).loss
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    return losses
+
+
+@pytest.mark.parametrize("variant", list(PAPER_VARIANTS) + ["traveluav_style", "dg3vln_style"])
+def test_each_variant_trains_and_loss_goes_down(tiny_bench, tiny_dir, variant):
+    model, proc = fresh(tiny_dir)
+    dm = datamodule(tiny_bench, variant, proc)
+    batch = next(iter(dm.train_dataloader()))
+    # only the variant's answer keys are supervised
+    text = proc.tokenizer.decode(batch["labels"][0][batch["labels"][0] != -100].tolist(), skip_special_tokens=True)
+    for f in ("target_direction", "diagnosis", "action", "stop"):
+        assert (f'"{f}"' in text) == get_variant(variant).has(f)
+    losses = overfit(DBFlyModule(model, proc, get_variant(variant)), batch, 12)
+    assert losses[-1] < 0.7 * losses[0], losses
+
+
+def test_lora_adapts_only_language_projections(tiny_dir):
+    model, _ = fresh(tiny_dir, "lora")
+    trainable = [n for n, p in model.named_parameters() if p.requires_grad]
+    assert trainable and all("lora_" in n and "language_model" in n for n in trainable)
+    assert not any("visual" in n for n in trainable)
+    kinds = {n.split(".lora_")[0].rsplit(".", 1)[-1] for n in trainable}
+    assert kinds == {"q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj"}
+    assert model.peft_config["default"].r == 8 and model.peft_config["default"].lora_alpha == 16
+
+
+def test_warmup_cosine_schedule():
+    assert warmup_cosine(0, 100, 10) == pytest.approx(0.1)
+    assert warmup_cosine(9, 100, 10) == pytest.approx(1.0)
+    assert warmup_cosine(10, 100, 10) == pytest.approx(1.0)
+    assert warmup_cosine(55, 100, 10) == pytest.approx(0.5)  # half way through the decay
+    assert warmup_cosine(100, 100, 10) == pytest.approx(0.0)
+
+
+def test_checkpoint_holds_adapter_and_optimizer_and_resumes(tiny_bench, tiny_dir, tmp_path):
+    from lightning.pytorch.callbacks import ModelCheckpoint
+
+    def trainer(steps):
+        return L.Trainer(max_steps=steps, accelerator="cpu", logger=False, enable_progress_bar=False,
+                         enable_model_summary=False, num_sanity_val_steps=0, limit_val_batches=0,
+                         callbacks=[ModelCheckpoint(dirpath=tmp_path, save_last=True, save_top_k=0)])
+
+    model, proc = fresh(tiny_dir, "lora")
+    dm = datamodule(tiny_bench, "full", proc, n=16)
+    module = DBFlyModule(model, proc, get_variant("full"))
+    trainer(2).fit(module, datamodule=dm)
+    ck = torch.load(tmp_path / "last.ckpt", weights_only=False)
+    assert ck["dbfly_trainable_only"] and ck["state_dict"] and all("lora_" in k for k in ck["state_dict"])
+    assert ck["optimizer_states"] and ck["global_step"] == 2
+    # resume in a fresh module: continues from step 2 with the saved adapter
+    model2, proc2 = fresh(tiny_dir, "lora")
+    module2 = DBFlyModule(model2, proc2, get_variant("full"))
+    t = trainer(3)
+    t.fit(module2, datamodule=datamodule(tiny_bench, "full", proc2, n=16), ckpt_path=tmp_path / "last.ckpt")
+    assert t.global_step == 3
+
+
+def test_non_finite_loss_stops_with_the_step(tiny_bench, tiny_dir):
+    model, proc = fresh(tiny_dir)
+    module = DBFlyModule(model, proc, get_variant("full"))
+    with torch.no_grad():
+        next(p for p in model.parameters() if p.requires_grad).fill_(float("nan"))
+    dm = datamodule(tiny_bench, "full", proc)
+    t = L.Trainer(max_steps=2, accelerator="cpu", logger=False, enable_progress_bar=False, enable_model_summary=False,
+                  limit_val_batches=0, enable_checkpointing=False)
+    with pytest.raises(NonFiniteLossError, match="global step 0"):
+        t.fit(module, datamodule=dm)
+
+
+def test_constrained_decoding_parses_with_random_weights(tiny_bench, tiny_dir):
+    model, proc = load_model_and_processor(tiny_dir)
+    eps = load_episodes(tiny_bench, "test")[:3]
+    for variant in ("full", "wo_vgsd", "dg3vln_style"):
+        pol = VLMPolicy(model, proc, variant, image_size=64, decoding="constrained", max_new_tokens=200)
+        eng = RolloutEngine(pol, lambda: ProceduralSimulator(image_size=128), EvalSettings(batch_size=3, max_steps=2))
+        with RecordWriter(tiny_bench.parent / f"c_{variant}.jsonl") as w:
+            recs = eng.run(list(enumerate(eps)), w)
+        decisions = [d for r in recs for d in r["decisions"]]
+        assert decisions and all(d["parse_ok"] for d in decisions), [d["reason"] for d in decisions]
+        assert pol.stats["forced_tokens"] > 0 and pol.stats["choice_tokens"] > 0
+        (tiny_bench.parent / f"c_{variant}.jsonl").unlink()
+
+
+def test_training_and_policy_prompts_are_identical(tiny_bench, tiny_dir):
+    _, proc = load_model_and_processor(tiny_dir)
+    eps = load_episodes(tiny_bench, "train")
+    ss = build_samples(eps, "full")
+    s = next(x for x in ss.samples if x.t > 3 and x.corridor_state != "corridor_centered") if any(
+        x.corridor_state != "corridor_centered" for x in ss.samples) else ss.samples[5]
+    ep = eps[s.episode_index]
+    pol = VLMPolicy(None, proc, "full", image_size=64)
+    pol.reset([ep])
+    from dbfly.sim.render import observe
+    from dbfly.sim.scene_io import load_scene
+
+    obs = observe(load_scene(ep.extras["scene_path"])[0], (ep.positions[s.t], ep.orientations[s.t]), 128)
+    item = StepInput(ep, obs, s.corridor_state, s.t)
+    assert pol.messages(item) == sample_messages(s, get_variant("full"))
+    # the corridor the engine computes online from odometry equals the label's
+    from dbfly.deliberation.corridor import corridor_state_online
+    from dbfly.deliberation import PAPER, CORRIDOR_STATES
+
+    c = corridor_state_online(ep.positions[s.t], ep.positions[0], ep.orientations[0], ep.prior, PAPER)
+    assert CORRIDOR_STATES[int(c)] == s.corridor_state
+
+
+def test_dbfly_train_cli_end_to_end(tiny_bench, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}",
+                        f"paths.cache_dir={tmp_path / 'cache'}", "train.max_train_samples=16", "+trainer.max_steps=3",
+                        "train.batch_size=4", "train.eval_splits=test", "eval.max_steps=2", "eval.rerun=first:1",
+                        "eval.progress=false", "trainer.enable_progress_bar=false", f"hydra.run.dir={tmp_path / 'run'}"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    run = tmp_path / "run"
+    assert (run / "checkpoints" / "last.ckpt").is_file() and (run / "model" / "config.json").is_file()
+    metrics = json.loads((run / "metrics.json").read_text())
+    recs = [json.loads(x) for x in (run / "records" / "test.jsonl").read_text().splitlines()]
+    assert metrics["test"]["N"] == len(recs) == len(load_episodes(tiny_bench, "test"))
+    assert all(r["steps"] <= 2 for r in recs)
+    summary = json.loads((run / "train_summary.json").read_text())
+    assert summary["global_step"] == 3 and summary["policy_stats"]["decisions"] == sum(r["steps"] for r in recs)
