@@ -32,4 +32,4 @@ hydra:
   job:
     chdir: false
 bench:
-  suites: [labelling, render, generate, rollout]
+  suites: [labelling, render, generate, rollout, model]

@@ -7,14 +7,22 @@ model:
   path: null  # null: build once into ${paths.cache_dir}/tiny-qwen3vl-<hash>
   seed: 0
   image_size: 64  # (64/32)^2 = 4 visual tokens per image
+  size:  # overrides of dbfly.model.tiny.TINY_DEFAULTS
+    hidden_size: 128
+    intermediate_size: 384
+    head_dim: 32
+    mrope_section: [8, 4, 4]
+    vision_hidden_size: 64
+    vision_intermediate_size: 128
   dtype: float32
   device: cpu
   finetune: full
   lora: {r: 8, alpha: 16, dropout: 0.0}
 train:
-  lr: 2.0e-3
+  lr: 3.0e-3
   batch_size: 8
   accumulate_grad_batches: 1
   max_epochs: 1
-  max_train_samples: 4000
+  max_train_samples: 8000
+  num_workers: 1  # render/encode the next batch while the model trains
   warmup_ratio: 0.05

@@ -12,11 +12,11 @@ from omegaconf import DictConfig
 
 from .common import run_dir, run_hydra, write_json
 
-SUITES = ("labelling", "render", "generate", "rollout")
+SUITES = ("labelling", "render", "generate", "rollout", "model")
 
 
 def task(cfg: DictConfig):
-    from ..bench import data_bench, rollout_bench
+    from ..bench import data_bench, model_bench, rollout_bench
 
     suites = list(cfg.bench.suites)
     bad = [s for s in suites if s not in SUITES]
@@ -26,7 +26,8 @@ def task(cfg: DictConfig):
     for s in suites:
         print(f"running {s} ...", flush=True)
         results[s] = {"labelling": data_bench.bench_labelling, "render": data_bench.bench_render,
-                      "generate": data_bench.bench_generate, "rollout": rollout_bench.bench_rollout}[s]()
+                      "generate": data_bench.bench_generate, "rollout": rollout_bench.bench_rollout,
+                      "model": model_bench.bench_model}[s]()
         print(json.dumps(results[s], indent=2), flush=True)
     path = write_json(run_dir() / "bench.json", results)
     print(f"results written to {path}")

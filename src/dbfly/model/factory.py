@@ -14,7 +14,10 @@ def model_path(cfg: DictConfig) -> Path:
         raise ValueError(f"model={cfg.model.name} needs model.path=<local checkpoint directory> (nothing is downloaded)")
     from .tiny import ensure_tiny_model
 
-    return ensure_tiny_model(cfg.paths.cache_dir, seed=int(cfg.model.seed), image_size=int(cfg.model.image_size))
+    from omegaconf import OmegaConf
+
+    size = OmegaConf.to_container(cfg.model.size, resolve=True) if cfg.model.get("size") else {}
+    return ensure_tiny_model(cfg.paths.cache_dir, seed=int(cfg.model.seed), image_size=int(cfg.model.image_size), **size)
 
 
 def load(cfg: DictConfig, adapter: str | None = None):

@@ -58,8 +58,11 @@ class DBFlyModule(L.LightningModule):
         self.save_hyperparameters(ignore=["model", "processor", "variant"])
 
     # ------------------------------------------------------------------ training
-    def on_train_epoch_start(self) -> None:
+    def on_fit_start(self) -> None:
         self.model.train()  # from_pretrained returns eval mode; dropout etc. must be on for training
+
+    def on_train_epoch_start(self) -> None:
+        self.model.train()  # validation switched it to eval
 
     def forward(self, **batch):
         return self.model(**batch)
