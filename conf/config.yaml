@@ -12,6 +12,9 @@ defaults:
   - _self_
 
 seed: 42
+# resolution the procedural views are rendered at, in training and in closed loop alike: the
+# VLM policy's model input size when policy=vlm (no resize in between), else data.image_size
+render_size: ${oc.select:policy.render_size,${data.image_size}}
 command: null  # set by the console script's first argument (e.g. `dbfly-data stats`)
 format: llamafactory  # export format
 decimals: 4  # answer serialisation
@@ -33,3 +36,4 @@ hydra:
     chdir: false
 bench:
   suites: [labelling, render, generate, rollout, model]
+  model_dir: null  # model suite: a trained model directory (e.g. RUN/model); null: the tiny model, briefly trained

@@ -181,3 +181,40 @@ def test_dbfly_train_cli_end_to_end(tiny_bench, tmp_path):
     assert all(r["steps"] <= 2 for r in recs)
     summary = json.loads((run / "train_summary.json").read_text())
     assert summary["global_step"] == 3 and summary["policy_stats"]["decisions"] == sum(r["steps"] for r in recs)
+
+
+def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
+    """LoRA training exports an adapter; merge-and-save gives a checkpoint that evaluates with
+    deliberation=release and the release prompts, like a released DBFly-style checkpoint."""
+    cache = tmp_path / "cache"
+    base = [f"data.root={tiny_bench}", f"paths.cache_dir={cache}", "eval.progress=false",
+            "trainer.enable_progress_bar=false"]
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", *base, "model.finetune=lora", "train.max_train_samples=8",
+                        "+trainer.max_steps=2", "train.batch_size=4", "train.eval_after=false",
+                        f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    adapter = tmp_path / "run" / "adapter"
+    assert (adapter / "adapter_config.json").is_file()
+    merged = tmp_path / "merged"
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "merge", *base, f"+adapter={adapter}", f"+out={merged}",
+                        f"hydra.run.dir={tmp_path / 'merge'}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    # the merged model equals base + adapter
+    from peft import PeftModel
+
+    tiny = next(cache.glob("tiny-qwen3vl-*"))
+    m_base, proc = load_model_and_processor(tiny)
+    with_adapter = PeftModel.from_pretrained(m_base, adapter)
+    m_merged, _ = load_model_and_processor(merged)
+    dm = datamodule(tiny_bench, "full", proc, n=2, batch_size=2)
+    batch = next(iter(dm.train_dataloader()))
+    with torch.no_grad():
+        torch.testing.assert_close(with_adapter(**batch).logits, m_merged(**batch).logits, atol=1e-4, rtol=1e-4)
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "policy=vlm", f"model.path={merged}", "deliberation=release",
+                        "data.split=test", f"data.root={tiny_bench}", "eval.max_steps=1", "eval.rerun=none",
+                        "eval.progress=false", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    cfg = json.loads((tmp_path / "eval" / "config.json").read_text())
+    assert cfg["deliberation"]["preset"] == "release" and cfg["model"]["path"] == str(merged)
+    recs = [json.loads(x) for x in (tmp_path / "eval" / "records" / "test.jsonl").read_text().splitlines()]
+    assert len(recs) == len(load_episodes(tiny_bench, "test")) and all(r["steps"] == 1 for r in recs)

@@ -27,7 +27,7 @@ def task(cfg: DictConfig):
         print(f"running {s} ...", flush=True)
         results[s] = {"labelling": data_bench.bench_labelling, "render": data_bench.bench_render,
                       "generate": data_bench.bench_generate, "rollout": rollout_bench.bench_rollout,
-                      "model": model_bench.bench_model}[s]()
+                      "model": lambda: model_bench.bench_model(model_dir=cfg.bench.model_dir)}[s]()
         print(json.dumps(results[s], indent=2), flush=True)
     path = write_json(run_dir() / "bench.json", results)
     print(f"results written to {path}")

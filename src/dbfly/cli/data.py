@@ -41,7 +41,7 @@ def _install_renderer(cfg: DictConfig) -> None:
     from ..data.uav_vln_fov import set_scene_renderer
     from ..sim.scene_io import scene_renderer
 
-    set_scene_renderer(scene_renderer(int(cfg.data.image_size or 128)))
+    set_scene_renderer(scene_renderer(int(cfg.get("render_size") or cfg.data.image_size or 128)))
 
 
 def cmd_generate(cfg: DictConfig) -> dict:
