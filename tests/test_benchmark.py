@@ -13,7 +13,6 @@ from dbfly.data import load_episodes
 from dbfly.deliberation import ACTIONS, DIAGNOSES, label_episodes
 from dbfly.geometry import quat_to_matrix
 from dbfly.sim.scene_io import load_scene
-from dbfly.sim.world import KIND_OBJECT
 
 SIZES = {"train": 30, "test": 6, "unobject": 6, "unscene": 6}
 CUE = {"It's straight ahead.": "front", "It's down below you.": "down",

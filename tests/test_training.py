@@ -5,7 +5,6 @@ import subprocess
 import sys
 
 import lightning as L
-import numpy as np
 import pytest
 import torch
 
@@ -20,7 +19,7 @@ from dbfly.model.tiny import ensure_tiny_model
 from dbfly.policy.base import StepInput
 from dbfly.policy.vlm import VLMPolicy
 from dbfly.sim.procedural import ProceduralSimulator
-from dbfly.variants import PAPER_VARIANTS, VARIANTS, get_variant
+from dbfly.variants import PAPER_VARIANTS, get_variant
 
 
 @pytest.fixture(scope="module")

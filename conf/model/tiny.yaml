@@ -23,6 +23,6 @@ train:
   batch_size: 8
   accumulate_grad_batches: 1
   max_epochs: 1
-  max_train_samples: 12000
+  max_train_samples: 8000
   num_workers: 1  # render/encode the next batch while the model trains
   warmup_ratio: 0.05

@@ -15,7 +15,7 @@ from collections import Counter
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
-from .common import log, run_dir, run_hydra, write_json
+from .common import run_dir, run_hydra, write_json
 
 
 def build_policy(cfg: DictConfig):

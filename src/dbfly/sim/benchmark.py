@@ -217,10 +217,9 @@ def disk_usage_mb(root: Path) -> float:
 
 def generate_benchmark(cfg: Any, root: str | Path, overwrite: bool = True) -> dict:
     """Write every split of the benchmark under root; returns a summary with counts and timings."""
-    cfg = dict(cfg) if not hasattr(cfg, "items") else {k: (list(v) if isinstance(v, (list, tuple)) or
-                                                           type(v).__name__ == "ListConfig" else
-                                                           (dict(v) if hasattr(v, "items") else v))
-                                                       for k, v in cfg.items()}
+    from omegaconf import DictConfig, OmegaConf
+
+    cfg = OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
     root = Path(root)
     if root.exists() and overwrite:
         for split in ("train", "test", "unobject", "unscene", "meta"):
