@@ -1,4 +1,7 @@
 """Test helpers: episodes built from hand-chosen waypoints."""
+import os
+from pathlib import Path
+
 import numpy as np
 
 from dbfly.data.episode import Episode
@@ -29,3 +32,14 @@ def line(step, k=5):
 
 def increments(steps):
     return list(np.cumsum(np.asarray(steps, float), axis=0))
+
+
+def shared_data(name):
+    """A real benchmark file from the project's shared/data (beside the repository; DBFLY_SHARED
+    overrides). Missing files are an error, not a skip: these tests must run in CI."""
+    roots = [Path(os.environ["DBFLY_SHARED"])] if os.environ.get("DBFLY_SHARED") else []
+    roots += [Path(__file__).resolve().parents[2] / "shared", Path("/work/shared")]
+    for r in roots:
+        if (r / "data" / name).is_file():
+            return r / "data" / name
+    raise FileNotFoundError(f"shared/data/{name} not found in {[str(r) for r in roots]} (set DBFLY_SHARED)")

@@ -13,8 +13,9 @@ from hypothesis import strategies as st
 from dbfly.data.episode import DIRECTIONS
 from dbfly.data.errors import DatasetError, UnknownCueError
 from dbfly.data.instructions import cue_for_prior, make_instruction, parse_instruction
+from helpers import shared_data
 
-INSTRUCTION_JSON = Path("/work/shared/data/instruction.json")
+INSTRUCTION_JSON = shared_data("instruction.json")
 real = pytest.mark.skipif(not INSTRUCTION_JSON.exists(), reason="real benchmark metadata not available")
 
 

@@ -16,8 +16,9 @@ from dbfly.data.instructions import make_instruction
 from dbfly.data.spawnarea import (SpawnRecord, load_spawnareas, resolve_target, spawnarea_record_row,
                                   write_spawnareas)
 from dbfly.geometry import yaw_to_quat
+from helpers import shared_data
 
-SPAWN_JSON = Path("/work/shared/data/map_spawnarea_info.json")
+SPAWN_JSON = shared_data("map_spawnarea_info.json")
 real = pytest.mark.skipif(not SPAWN_JSON.exists(), reason="real benchmark metadata not available")
 
 
