@@ -15,3 +15,4 @@ max_length: null
 resume: null  # a Lightning checkpoint (adapter + optimizer state) to resume from
 eval_after: true  # closed-loop evaluation on the test splits after training
 eval_splits: all
+enabled: true  # false: evaluate the base model without training (zero-shot rows)

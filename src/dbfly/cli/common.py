@@ -27,7 +27,7 @@ def run_hydra(task: Callable, argv_rest: list[str], prog: str, extra_overrides: 
     """Run ``task(cfg)`` as a Hydra app named ``prog`` with the given overrides."""
     import hydra
 
-    sys.argv = [prog] + argv_rest + extra_overrides
+    sys.argv = [prog] + extra_overrides + argv_rest  # ours first: flags such as --cfg must follow overrides
     app = hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name=config_name)(task)
     return app()
 

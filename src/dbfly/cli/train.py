@@ -23,19 +23,18 @@ def export_weights(module, processor, out: Path, finetune: str) -> Path:
     return target
 
 
-def cmd_train(cfg: DictConfig) -> dict:
+def train_variant(cfg: DictConfig, out: Path, logger=None):
+    """Fine-tune the configured model on the variant's samples; returns (model, processor, summary)."""
     import lightning as L
     from hydra.utils import instantiate
+    from lightning.pytorch.callbacks import ModelCheckpoint
+    from lightning.pytorch.loggers import CSVLogger
 
     from ..model.datamodule import DBFlyDataModule
-    from ..model.factory import load, vlm_policy
+    from ..model.factory import load
     from ..model.module import DBFlyModule, apply_finetuning
     from ..variants import variant_from_config
 
-    from .data import _install_renderer
-
-    out = run_dir()
-    _install_renderer(cfg)  # procedural episodes render their views from scene.json
     L.seed_everything(int(cfg.seed), workers=True)
     variant = variant_from_config(cfg.variant)
     model, processor = load(cfg)
@@ -49,11 +48,9 @@ def cmd_train(cfg: DictConfig) -> dict:
                          meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals))
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing))
-    from lightning.pytorch.callbacks import ModelCheckpoint
-    from lightning.pytorch.loggers import CSVLogger
-
     ckpt = ModelCheckpoint(dirpath=out / "checkpoints", save_last=True, save_top_k=0)
-    trainer = instantiate(cfg.trainer, callbacks=[ckpt], logger=CSVLogger(out, name="logs"))
+    loggers = [CSVLogger(out, name="logs")] + ([logger] if logger is not None else [])
+    trainer = instantiate(cfg.trainer, callbacks=[ckpt], logger=loggers)
     dm.setup("fit")
     log.info("training samples: %s", json.dumps({k: v for k, v in dm.report.items() if k != "load_report"}))
     trainer.fit(module, datamodule=dm, ckpt_path=t.resume)
@@ -62,22 +59,59 @@ def cmd_train(cfg: DictConfig) -> dict:
                "train_loss": float(trainer.callback_metrics.get("train/loss", float("nan"))),
                "val": {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")},
                "global_step": int(trainer.global_step)}
-    write_json(out / "train_summary.json", summary)
-    if t.eval_after:
-        from ..evaluation.runner import evaluate, print_table, resolve_splits
-        from .eval import build_settings, sim_factory
+    return module.model, processor, summary
 
-        policy = vlm_policy(cfg, module.model, processor, variant)
-        metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, resolve_splits(t.eval_splits), out, build_settings(cfg),
-                           thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir,
-                           progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol, n_boot=int(cfg.eval.n_boot),
-                           seed=int(cfg.seed))
-        summary["metrics"] = {k: {m: v.get(m) for m in ("SR", "OSR", "NE", "SPL")} for k, v in metrics.items()}
-        summary["policy_stats"] = dict(policy.stats)
+
+def job_policy(cfg: DictConfig, out: Path, summary: dict, logger=None):
+    """The job's policy: a baseline (no training), the base VLM (zero-shot), or a trained variant."""
+    from ..model.factory import vlm_policy
+    from .eval import build_policy
+
+    if cfg.policy.name != "vlm":
+        summary["trained"] = False
+        return build_policy(cfg)
+    if not cfg.train.enabled:
+        summary["trained"] = False  # zero-shot: the base model (+ policy.adapter if given)
+        return vlm_policy(cfg)
+    model, processor, s = train_variant(cfg, out, logger)
+    summary.update(s, trained=True)
+    write_json(out / "train_summary.json", summary)
+    from ..variants import variant_from_config
+
+    return vlm_policy(cfg, model, processor, variant_from_config(cfg.variant))
+
+
+def cmd_train(cfg: DictConfig) -> dict:
+    from ..evaluation.runner import evaluate, print_table, resolve_splits
+    from ..tracking.jobs import JobTracker
+    from .data import _install_renderer
+    from .eval import build_settings, sim_factory
+
+    out = run_dir()
+    _install_renderer(cfg)  # procedural episodes render their views from scene.json
+    tracker = JobTracker.from_config(cfg, out)
+    summary: dict = {"job": cfg.get("job_name") or cfg.variant.name, "seed": int(cfg.seed)}
+    write_json(out / "config.json", OmegaConf.to_container(cfg, resolve=True))
+    try:
+        policy = job_policy(cfg, out, summary, tracker.lightning_logger())
+        metrics = None
+        if cfg.train.eval_after:
+            t = cfg.train
+            metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, resolve_splits(t.eval_splits), out,
+                               build_settings(cfg), thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
+                               meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
+                               n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
+            summary["metrics"] = {k: {m: v.get(m) for m in ("SR", "OSR", "NE", "SPL")} for k, v in metrics.items()}
+            summary["policy_stats"] = dict(getattr(policy, "stats", {}))
         write_json(out / "train_summary.json", summary)
-        print(f"variant: {variant.name}")
+        tracker.finish(ok=True)
+    except BaseException:
+        tracker.finish(ok=False)
+        raise
+    if metrics is not None:
+        print(f"job: {summary['job']} (seed {summary['seed']})")
         print_table(metrics)
-    print(f"weights in {weights}; records and metrics.json in {out}")
+    print(f"records, metrics.json and weights in {out}")
     return summary
 
 

@@ -1,0 +1,39 @@
+# Settings shared by every dbfly console script; config.yaml, eval_app.yaml and train_app.yaml
+# add the policy (and the model/training groups) on top.
+defaults:
+  - paths: default
+  - data: procedural
+  - benchmark: small
+  - deliberation: paper
+  - variant: full
+  - stop: null  # stop=threshold|detector|detector_3dg replaces the policy's stop flag
+  - sim: procedural
+  - eval: default
+  - _self_
+
+seed: 42
+# resolution the procedural views are rendered at, in training and in closed loop alike: the
+# VLM policy's model input size when policy=vlm (no resize in between), else data.image_size
+render_size: ${oc.select:policy.render_size,${data.image_size}}
+command: null  # set by the console script's first argument (e.g. `dbfly-data stats`)
+format: llamafactory  # export format
+decimals: 4  # answer serialisation
+stats:
+  splits: present  # every split directory under data.root; or all, or a comma list
+preview:
+  split: train
+  episode: 0  # index in the split, or an episode id
+  frames: 8  # frames along the expert path on the contact sheet
+  size: 128
+
+hydra:
+  run:
+    dir: ${paths.output_dir}/${hydra:job.name}/${command}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: ${paths.output_dir}/multirun/${hydra:job.name}/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra:job.num}
+  job:
+    chdir: false
+bench:
+  suites: [labelling, render, generate, rollout, model]
+  model_dir: null  # model suite: a trained model directory (e.g. RUN/model); null: the tiny model, briefly trained

@@ -1,0 +1,16 @@
+# @package _global_
+# The embedded demo (make demo): the small procedural benchmark, the baselines and all eight
+# variants with the tiny model, each evaluated on test / unobject / unscene, tracked in MLflow.
+# CPU-sized: training capped at train.max_train_samples samples per variant.
+study: demo
+train:
+  max_train_samples: 1200
+  max_val_samples: 16
+eval:
+  progress: false
+  rerun: first:3
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      +job: random,fixed,expert,full,wo_vgsd,wo_smdc,wo_corr,wo_stop,wo_s,wo_cv,wo_cvs

@@ -1,0 +1,18 @@
+# @package _global_
+# The demo's path in under two minutes (tests): two baselines and two variants, a few steps.
+defaults:
+  - demo
+study: demo_smoke
+train:
+  max_train_samples: 16
+  batch_size: 4
+  eval_splits: test
+eval:
+  max_steps: 3
+  rerun: first:1
+trainer:
+  max_steps: 4
+hydra:
+  sweeper:
+    params:
+      +job: random,fixed,full,wo_vgsd

@@ -1,0 +1,8 @@
+# @package _global_
+# Table 3: ablation of the deliberation components. Run: dbfly-train experiment=table3_ablation
+study: table3_ablation
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      +job: full,wo_vgsd,wo_smdc,wo_corr,wo_stop

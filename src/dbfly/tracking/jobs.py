@@ -1,0 +1,92 @@
+"""One MLflow run per job (training + evaluation), nested under the sweep's parent run."""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger("dbfly.tracking")
+PARENT_ENV = "DBFLY_MLFLOW_PARENT_RUN_ID"
+
+
+def _sweep_dir() -> Path | None:
+    """The multirun sweep directory when this job is part of one."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        hc = HydraConfig.get()
+        return Path(hc.sweep.dir) if hc.mode == RunMode.MULTIRUN else None
+    except (ValueError, ImportError):
+        return None
+
+
+class JobTracker:
+    def __init__(self, cfg: DictConfig | None, out: Path):
+        self.cfg, self.out, self.run_id, self.uri = cfg, out, None, None
+        if cfg is None:
+            return
+        import os
+
+        from . import mlflow_log as ml
+
+        t = cfg.tracking
+        self.uri = ml.tracking_uri(t.uri, t.log_dir)
+        exp = ml.get_or_create_experiment(self.uri, str(t.experiment))
+        sweep = _sweep_dir()
+        parent = os.environ.get(PARENT_ENV) or (ml.read_parent_marker(sweep) if sweep else None)
+        name = cfg.get("job_name") or f"{cfg.variant.name}-seed{cfg.seed}"
+        self.run_id = ml.start_job_run(self.uri, exp, str(name), parent_run_id=parent,
+                                       tags={"dbfly.job": str(name), "dbfly.run_dir": str(out)})
+        log.info("MLflow run %s (parent %s) at %s", self.run_id, parent, self.uri)
+
+    @classmethod
+    def from_config(cls, cfg: DictConfig, out: Path) -> "JobTracker":
+        return cls(cfg if cfg.get("tracking") is not None and cfg.tracking.enabled else None, out)
+
+    def lightning_logger(self):
+        if self.run_id is None:
+            return None
+        from .mlflow_log import lightning_logger
+
+        return lightning_logger(self.uri, self.run_id)
+
+    def finish(self, ok: bool) -> None:
+        if self.run_id is None:
+            return
+        from . import mlflow_log as ml
+        from ..variants import variant_from_config
+
+        cfg = self.cfg
+        flags = {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(variant_from_config(cfg.variant)).items()}
+        try:
+            ml.log_job(self.uri, self.run_id, self.out, OmegaConf.to_container(cfg, resolve=True), variant_flags=flags,
+                       git_rev=ml.git_revision(Path(__file__).resolve().parents[3]),
+                       recordings_max=int(cfg.tracking.recordings_max))
+        finally:
+            ml.finish_run(self.uri, self.run_id, "FINISHED" if ok else "FAILED")
+
+
+try:
+    from hydra.experimental.callback import Callback as _HydraCallback
+except ImportError:  # pragma: no cover
+    _HydraCallback = object
+
+
+class SweepCallback(_HydraCallback):
+    """Hydra callback: the parent run of a multirun sweep, created before any job starts."""
+
+    def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
+        if config.get("tracking") is None or not config.tracking.enabled:
+            return
+        from . import mlflow_log as ml
+
+        t = config.tracking
+        uri = ml.tracking_uri(t.uri, t.log_dir)
+        exp = ml.get_or_create_experiment(uri, str(t.experiment))
+        sweep = Path(config.hydra.sweep.dir)
+        name = config.get("study") or sweep.name
+        run_id = ml.create_parent_run(uri, exp, str(name), tags={"dbfly.sweep_dir": str(sweep)})
+        ml.write_parent_marker(sweep, run_id)
+        log.info("MLflow parent run %s for sweep %s", run_id, sweep)
