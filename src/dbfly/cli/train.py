@@ -81,6 +81,23 @@ def job_policy(cfg: DictConfig, out: Path, summary: dict, logger=None):
     return vlm_policy(cfg, model, processor, variant_from_config(cfg.variant))
 
 
+def check_ddp_launch(cfg: DictConfig) -> None:
+    """Lightning's default DDP launcher re-executes the command line in each extra rank; with a
+    Hydra multirun that re-runs the whole sweep per rank. Refuse that combination."""
+    import os
+
+    from ..tracking.jobs import _sweep_dir
+
+    strategy = cfg.trainer.get("strategy")
+    name = strategy if isinstance(strategy, str) else (strategy or {}).get("_target_", "")
+    launched = any(k in os.environ for k in ("SLURM_NTASKS", "LOCAL_RANK", "TORCHELASTIC_RUN_ID"))
+    if _sweep_dir() is not None and name and "spawn" not in str(name) and ("ddp" in str(name) or "FSDP" in str(name)) \
+            and not launched:
+        raise SystemExit("dbfly-train: a multirun with trainer.strategy=ddp/fsdp would re-run the sweep in every rank; "
+                         "launch on SLURM (hydra/launcher=slurm_gpu, one task per GPU) or with torchrun, "
+                         "or use trainer.strategy=ddp_spawn locally")
+
+
 def cmd_train(cfg: DictConfig) -> dict:
     from ..evaluation.runner import evaluate, print_table, resolve_splits
     from ..tracking.jobs import JobTracker
@@ -88,6 +105,7 @@ def cmd_train(cfg: DictConfig) -> dict:
     from .eval import build_settings, sim_factory
 
     out = run_dir()
+    check_ddp_launch(cfg)
     _install_renderer(cfg)  # procedural episodes render their views from scene.json
     tracker = JobTracker.from_config(cfg, out)
     summary: dict = {"job": cfg.get("job_name") or cfg.variant.name, "seed": int(cfg.seed)}

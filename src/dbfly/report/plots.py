@@ -33,9 +33,10 @@ def _save(fig: Figure, path) -> Path:
 
 def _action_colors(names) -> dict:
     tab = colormaps["tab10"]
+    palette = [tab(i) for i in (0, 1, 2, 9, 4, 5, 6, 8)] + [colormaps["Dark2"](i) for i in range(8)]
     known = list(ACTIONS) + sorted(set(names) - set(ACTIONS) - {_UNKNOWN})
-    colors = {a: tab(i % 10) for i, a in enumerate(known)}
-    colors[_UNKNOWN] = (0.6, 0.6, 0.6, 1.0)
+    colors = {a: palette[i % len(palette)] for i, a in enumerate(known)}  # no red (target) nor grey
+    colors[_UNKNOWN] = (0.75, 0.75, 0.75, 1.0)
     return colors
 
 
@@ -67,12 +68,15 @@ def plot_sr_spl(agg, study: str | None, path) -> Path:
                     m, lo, hi = float(r[name]), float(r[f"{name}_lo"]), float(r[f"{name}_hi"])
                 else:
                     m = lo = hi = math.nan
-                means.append(m if math.isfinite(m) else 0.0)
+                means.append(m)  # NaN: no bar (a missing run is not a zero)
                 ok = math.isfinite(m) and math.isfinite(lo) and math.isfinite(hi)
                 err[0].append(max(0.0, m - lo) if ok else 0.0)
                 err[1].append(max(0.0, hi - m) if ok else 0.0)
-            ax.bar(x + (j - (len(splits) - 1) / 2) * width, means, width, yerr=np.array(err), capsize=3,
-                   label=SPLIT_NAMES.get(split, split))
+            xs = x + (j - (len(splits) - 1) / 2) * width
+            ax.bar(xs, means, width, yerr=np.array(err), capsize=3, label=SPLIT_NAMES.get(split, split))
+            for xi, m in zip(xs, means):
+                if not math.isfinite(m):
+                    ax.text(xi, 0, "n/a", ha="center", va="bottom", fontsize=6, rotation=90)
         ax.set_xticks(x, [lab for _, lab in present], rotation=30, ha="right", fontsize=8)
         ax.set_ylabel(f"{name} (%)")
         ax.set_title(name)
@@ -122,11 +126,11 @@ def plot_trajectories(records, path, max_episodes: int = 6) -> Path:
         tgt = np.asarray(r["target"], float).reshape(3)
         ax.plot([tgt[1]], [tgt[0]], "*", color="red", ms=14, label="target")
         pts = np.vstack([xy, [[tgt[1], tgt[0]]]])
-        lo, hi = pts.min(0), pts.max(0)
-        pad = max(2.0, 0.08 * float((hi - lo).max()))
-        ax.set_xlim(lo[0] - pad, hi[0] + pad)
-        ax.set_ylim(lo[1] - pad, hi[1] + pad)
-        ax.set_aspect("equal", adjustable="datalim")
+        mid, span = (pts.min(0) + pts.max(0)) / 2, float((pts.max(0) - pts.min(0)).max())
+        half = span / 2 + max(2.0, 0.08 * span)  # a square view: north and east at the same scale
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_aspect("equal")
         ok = r.get("success")
         verdict = "success" if ok is True else ("failure" if ok is False else "outcome unknown")
         extra = f", {r['end_reason']}" if r.get("end_reason") else ""

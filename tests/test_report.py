@@ -1,0 +1,158 @@
+"""Report tables (paper layout, paper numbers beside ours) and plots."""
+import math
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from dbfly.report.tables import (
+    STUDIES, aggregate, load_paper_results, study_table, t975, to_latex, to_markdown, write_report,
+)
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _split(sr, osr=50.0, ne=20.0, spl=30.0, n=10, ci=None):
+    ci = ci or [sr - 5.0, sr + 5.0]
+    return {"SR": sr, "OSR": osr, "NE": ne, "SPL": spl, "N": n, "SR_ci": ci, "OSR_ci": [osr - 4, osr + 4],
+            "SPL_ci": [spl - 3, spl + 3], "end_reasons": {"stop": n - 1, "collision": 1}}
+
+
+def _jobs():
+    return [
+        {"key": "full", "seed": 0, "metrics": {"test": _split(40.0, ne=10.0), "unobject": _split(30.0),
+                                                "overall": _split(35.0)}},
+        {"key": "full", "seed": 1, "metrics": {"test": _split(60.0, ne=14.0), "unobject": _split(50.0)}},
+        {"key": "random", "seed": 0, "metrics": {"test": _split(10.0, ci=[2.5, 20.0], n=8)}},
+    ]
+
+
+def test_aggregate_t_interval_and_bootstrap():
+    agg = aggregate(_jobs()).set_index(["key", "split"])
+    r = agg.loc[("full", "test")]
+    assert r["n_seeds"] == 2 and r["seeds"] == (0, 1) and r["ci_kind"] == "t"
+    assert r["N"] == 10 and r["N_total"] == 20
+    assert r["end_reasons"] == {"stop": 18, "collision": 2}
+    # SR 40 and 60: mean 50, sample sd sqrt((10^2 + 10^2) / 1) = 14.142, se = sd / sqrt(2) = 10,
+    # df = 1: t_{0.975,1} = 12.706 -> half-width 127.06, interval [-77.06, 177.06] (not clipped).
+    assert r["SR"] == pytest.approx(50.0)
+    assert r["SR_sd"] == pytest.approx(math.sqrt(200.0))
+    assert r["SR_lo"] == pytest.approx(50.0 - 127.062, abs=1e-3)
+    assert r["SR_hi"] == pytest.approx(50.0 + 127.062, abs=1e-3)
+    # NE 10 and 14: mean 12, sd = 2.828, se = 2, half-width 12.706 * 2 = 25.41.
+    assert r["NE"] == pytest.approx(12.0)
+    assert r["NE_hi"] - r["NE"] == pytest.approx(2 * 12.7062, abs=1e-3)
+    # one seed: the job's own bootstrap interval; NE has none
+    r1 = agg.loc[("random", "test")]
+    assert r1["n_seeds"] == 1 and r1["ci_kind"] == "bootstrap" and r1["N"] == 8
+    assert (r1["SR"], r1["SR_lo"], r1["SR_hi"]) == (10.0, 2.5, 20.0)
+    assert math.isnan(r1["NE_lo"]) and math.isnan(r1["SR_sd"])
+    assert ("full", "overall") in agg.index and agg.loc[("full", "overall")]["n_seeds"] == 1
+    with pytest.raises(ValueError, match="twice"):
+        aggregate(_jobs() + [_jobs()[0]])
+
+
+def test_t_quantiles():
+    assert t975(1) == pytest.approx(12.706, abs=1e-3)
+    assert t975(10) == pytest.approx(2.228, abs=1e-3)
+    assert t975(30) == pytest.approx(2.042, abs=1e-3)
+    assert t975(31) < t975(30) and t975(60) == pytest.approx(2.000, abs=1e-3)
+    assert t975(120) == pytest.approx(1.980, abs=1e-3)
+
+
+def test_paper_results_and_study_rows():
+    paper = load_paper_results()
+    assert set(paper["table"]) == {"comparison", "ablation", "sampling"}
+    for study, rows in STUDIES.items():
+        for _, prow, ptable in rows:  # every paper row of every study is in the CSV, all three splits
+            assert len(paper[(paper["table"] == ptable) & (paper["row"] == prow)]) == 3, (study, prow)
+
+
+def test_study_table_paper_beside_ours():
+    agg = aggregate(_jobs())
+    t = study_table("table2_comparison", agg, load_paper_results())
+    assert list(t.index) == ["Random", "Fixed", "Qwen2.5-VL-7B (zero-shot)", "Qwen3-VL-8B (zero-shot)",
+                             "TravelUAV-style (ours)", "3DG-VLN-style (ours)", "DBFly"]
+    assert t.loc["DBFly", ("test", "SR", "paper")] == 62.50
+    assert t.loc["DBFly", ("test", "OSR", "paper")] == 71.05
+    assert t.loc["DBFly", ("unobject", "NE", "paper")] == 21.39
+    assert t.loc["DBFly", ("unscene", "SPL", "paper")] == 31.24
+    assert t.loc["TravelUAV-style (ours)", ("test", "SR", "paper")] == 25.00
+    assert t.loc["DBFly", ("test", "SR", "ours")] == pytest.approx(50.0)
+    assert t.loc["DBFly", ("test", "n_seeds", "ours")] == 2
+    assert t.loc["Random", ("test", "SR", "ours")] == 10.0
+    assert t.loc["Random", ("test", "SR", "paper")] == 0.66
+    # missing stays missing: no unscene run of ours, no run at all of the baselines
+    assert math.isnan(t.loc["DBFly", ("unscene", "SR", "ours")])
+    assert t.loc[["Fixed", "Qwen2.5-VL-7B (zero-shot)"], (slice(None), slice(None), "ours")].isna().all().all()
+    t3 = study_table("table3_ablation", agg, load_paper_results())
+    assert list(t3.index) == ["w/o VGSD", "w/o SMDC", "w/o Corr", "w/o Stop", "DBFly"]
+    assert t3.loc["w/o SMDC", ("unobject", "SPL", "paper")] == 10.83
+    t4 = study_table("table4_sampling", None, load_paper_results())
+    assert list(t4.index) == ["w/o C&V", "w/o C&V&S", "w/o S", "DBFly"]
+    assert t4.loc["w/o C&V&S", ("test", "OSR", "paper")] == 59.51
+    assert t4.loc[:, (slice(None), slice(None), "ours")].isna().all().all()
+
+
+def test_markdown_and_latex():
+    t = study_table("table4_sampling", aggregate(_jobs()), load_paper_results())
+    md = to_markdown(t, "table4_sampling")
+    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
+    assert lines[0].startswith("| Method | Test SR ↑ | Test SR (paper) | Test OSR ↑")
+    assert "Test UO SPL (paper)" in lines[0] and "Test US NE ↓" in lines[0]
+    ncell = lines[0].count(" | ") + 1
+    assert all(ln.count(" | ") + 1 == ncell for ln in lines[2:]) and len(lines) == 2 + 4
+    dbfly = next(ln for ln in lines if ln.startswith("| DBFly "))
+    assert "| 50.00 ± 127.06 | 62.50 |" in dbfly  # ours, then the paper's value
+    assert "Tables 2-4" in md and "not comparable" in md
+    one = to_markdown(study_table("table2_comparison", aggregate(_jobs()), None), "table2_comparison")
+    assert "| 10.00 [2.50, 20.00] | 0.66 |" in one  # single seed: bootstrap interval
+
+    tex = to_latex(t, "table4_sampling")
+    for s in (r"\toprule", r"\midrule", r"\bottomrule", r"\multicolumn{8}{c}{Test}", r"\multicolumn{8}{c}{Test UO}",
+              r"\multicolumn{8}{c}{Test US}", r"\cmidrule(lr){2-9}", r"\cmidrule(lr){10-17}", r"\cmidrule(lr){18-25}",
+              r"w/o C\&V\&S", r"\textuparrow", r"\textdownarrow"):
+        assert s in tex, s
+    assert tex.index(r"\toprule") < tex.index(r"\midrule") < tex.index(r"\bottomrule")
+    body = tex[tex.index(r"\midrule"):tex.index(r"\bottomrule")]
+    rows = [ln for ln in body.splitlines() if ln.rstrip().endswith(r"\\")]
+    assert len(rows) == 4
+    for ln in rows:  # exactly the column separators are unescaped: 1 + 3 splits x 4 metrics x 2 = 25 columns
+        assert len(re.findall(r"(?<!\\)&", ln)) == 24, ln
+    caption = next(ln for ln in tex.splitlines() if ln.startswith(r"\caption"))
+    assert re.search(r"(?<!\\)[&%_#]", caption) is None
+    assert r"{\scriptsize$\pm$127.06}" in tex
+
+
+def test_write_report(tmp_path):
+    paths = write_report("table3_ablation", aggregate(_jobs()), load_paper_results(), tmp_path / "reports")
+    assert set(paths) == {"md", "tex"}
+    assert paths["md"].name == "table3_ablation.md" and paths["tex"].name == "table3_ablation.tex"
+    assert "w/o VGSD" in paths["md"].read_text() and r"\begin{tabular}" in paths["tex"].read_text()
+
+
+def _png_ok(path):
+    data = path.read_bytes()
+    return data[:8] == PNG and len(data) > 1024
+
+
+def test_plots(tmp_path):
+    from dbfly.report.plots import plot_label_distribution, plot_sr_spl, plot_trajectories
+
+    agg = aggregate(_jobs())
+    assert _png_ok(plot_sr_spl(agg, "table2_comparison", tmp_path / "bars.png"))
+    assert _png_ok(plot_sr_spl(agg, None, tmp_path / "bars_all.png"))
+    pos = np.array([[0, 0, -20], [4, 1, -20], [8, 3, -21], [10, 6, -22]], float)
+    records = [
+        {"id": "ep1", "success": True, "end_reason": "stop", "final_distance": 3.0, "positions": pos.tolist(),
+         "target": [11, 7, -25], "decisions": [{"action": "forward"}, {"action": "forward_right"}, {"action": "hover"}]},
+        {"id": "ep2", "success": False, "end_reason": "collision", "positions": (-pos).tolist(),
+         "target": [-20, 0, -20], "decisions": [{"action": None}, {"action": "descend"}]},  # short decisions list
+    ]
+    assert _png_ok(plot_trajectories(records, tmp_path / "traj.png", max_episodes=6))
+    stats = {"_config": {}, "train": {"sampling": {"before": {"forward": 100, "hover": 3, "descend": 0},
+                                                   "after": {"forward": 50, "hover": 5, "descend": 0}}}}
+    assert _png_ok(plot_label_distribution(stats, tmp_path / "labels.png"))
+    with pytest.raises(KeyError):
+        plot_label_distribution({"test": {}}, tmp_path / "x.png")
