@@ -3,7 +3,6 @@ import math
 import re
 
 import numpy as np
-import pandas as pd
 import pytest
 
 from dbfly.report.tables import (

@@ -16,3 +16,4 @@ resume: null  # a Lightning checkpoint (adapter + optimizer state) to resume fro
 eval_after: true  # closed-loop evaluation on the test splits after training
 eval_splits: all
 enabled: true  # false: evaluate the base model without training (zero-shot rows)
+val_closed_loop: false  # also fly the held-out validation episodes of train (val_SR: the search objective)

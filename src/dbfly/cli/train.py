@@ -23,6 +23,28 @@ def export_weights(module, processor, out: Path, finetune: str) -> Path:
     return target
 
 
+def optuna_pruning_callback():
+    """Inside an Optuna sweep: report -val/loss at each validation and stop a poor trial."""
+    import lightning as L
+
+    from hydra_plugins.dbfly_optuna_sweeper import current_trial, report, should_prune
+
+    if current_trial() is None:
+        return None
+
+    class OptunaPruning(L.Callback):
+        def on_validation_end(self, trainer, pl_module):
+            loss = trainer.callback_metrics.get("val/loss")
+            if loss is not None:
+                report(int(trainer.global_step), -float(loss))
+                if should_prune():
+                    import optuna
+
+                    raise optuna.TrialPruned(f"pruned at step {trainer.global_step} (val/loss {float(loss):.4f})")
+
+    return OptunaPruning()
+
+
 def train_variant(cfg: DictConfig, out: Path, logger=None):
     """Fine-tune the configured model on the variant's samples; returns (model, processor, summary)."""
     import lightning as L
@@ -50,7 +72,8 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing))
     ckpt = ModelCheckpoint(dirpath=out / "checkpoints", save_last=True, save_top_k=0)
     loggers = [CSVLogger(out, name="logs")] + ([logger] if logger is not None else [])
-    trainer = instantiate(cfg.trainer, callbacks=[ckpt], logger=loggers)
+    callbacks = [ckpt] + [c for c in (optuna_pruning_callback(),) if c is not None]
+    trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers)
     dm.setup("fit")
     log.info("training samples: %s", json.dumps({k: v for k, v in dm.report.items() if k != "load_report"}))
     trainer.fit(module, datamodule=dm, ckpt_path=t.resume)
@@ -114,6 +137,8 @@ def cmd_train(cfg: DictConfig) -> dict:
         policy = job_policy(cfg, out, summary, tracker.lightning_logger())
         metrics = None
         if cfg.train.eval_after:
+            from .eval import build_settings, sim_factory
+
             t = cfg.train
             metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, resolve_splits(t.eval_splits), out,
                                build_settings(cfg), thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
@@ -121,6 +146,12 @@ def cmd_train(cfg: DictConfig) -> dict:
                                n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
             summary["metrics"] = {k: {m: v.get(m) for m in ("SR", "OSR", "NE", "SPL")} for k, v in metrics.items()}
             summary["policy_stats"] = dict(getattr(policy, "stats", {}))
+        if cfg.train.get("val_closed_loop") and summary.get("data", {}).get("val_episodes"):
+            # closed-loop SR on the held-out validation episodes of train: the search objective
+            val = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], out / "val_closed_loop", build_settings(cfg),
+                           thresholds=cfg.deliberation.preset, progress=False, protocol=cfg.eval.protocol,
+                           n_boot=200, seed=int(cfg.seed), only_ids={"train": set(summary["data"]["val_episodes"])})
+            summary["val_SR"], summary["val_SPL"] = val["train"]["SR"], val["train"]["SPL"]
         write_json(out / "train_summary.json", summary)
         tracker.finish(ok=True)
     except BaseException:

@@ -42,8 +42,12 @@ def make_recorder(run_dir: Path, rerun: str) -> Callable | None:
 
 def evaluate(policy, make_sim: Callable[[], object], data_root: str | Path, splits: Sequence[str], run_dir: str | Path,
              settings: EvalSettings, thresholds="paper", skip_invalid: bool = False, meta_dir=None,
-             progress: bool = True, protocol: str = "dbfly", n_boot: int = 2000, seed: int = 0) -> dict:
-    """Run every split (resuming finished episodes), then compute metrics from all records."""
+             progress: bool = True, protocol: str = "dbfly", n_boot: int = 2000, seed: int = 0,
+             only_ids: dict | None = None) -> dict:
+    """Run every split (resuming finished episodes), then compute metrics from all records.
+
+    ``only_ids`` ({split: ids}) restricts a split to some episodes (e.g. the held-out
+    validation episodes of train)."""
     run_dir = Path(run_dir)
     recorder = make_recorder(run_dir, settings.rerun)
     engine = RolloutEngine(policy, make_sim, settings, thresholds, recorder)
@@ -52,6 +56,8 @@ def evaluate(policy, make_sim: Callable[[], object], data_root: str | Path, spli
     for split in splits:
         eps = load_episodes(data_root, split, skip_invalid=skip_invalid, meta_dir=meta_dir)
         load_skipped.update(eps.report.skipped)
+        if only_ids and split in only_ids:
+            eps = [e for e in eps if e.id in only_ids[split]]
         todo = shard(eps, settings.num_shards, settings.shard_index)
         with RecordWriter(records_path(run_dir, split, settings.num_shards, settings.shard_index)) as writer:
             repaired += writer.repaired_tail

@@ -102,8 +102,9 @@ class DBFlyDataModule(L.LightningDataModule):
                                        self.image_size, self.max_length)
         self.val_set = SampleDataset([ss.samples[i] for i in val], eps, self.processor, self.variant,
                                      self.image_size, self.max_length)
+        self.val_episode_ids = sorted({ss.samples[i].episode_id for i in plan.val})
         self.report = dict(ss.report(), train_samples=len(train), val_samples=len(val), capped=capped,
-                           load_report=eps.report.as_dict())
+                           val_episodes=self.val_episode_ids, load_report=eps.report.as_dict())
 
     def _loader(self, ds, shuffle: bool):
         from .encoding import Collator

@@ -10,17 +10,20 @@ id on (env var ``DBFLY_MLFLOW_PARENT_RUN_ID`` or the file ``<sweep dir>/mlflow_p
 see :func:`parent_run_id`); each job calls :func:`start_job_run` (nested through the
 ``mlflow.parentRunId`` tag, in the parent's experiment), trains with :func:`lightning_logger`
 attached to that run, then :func:`log_job` and :func:`finish_run`. Create the parent (or
-any run) once before starting parallel jobs so the database schema exists.
+any run) once before starting parallel jobs.
 
 SQLite locking: MLflow sets ``busy_timeout`` to 20 s, but concurrent writers can still get
 ``database is locked`` (lock upgrade deadlocks fail at once). Every client call here is
 retried with jittered exponential backoff on that error (:data:`LOCK_RETRIES` attempts);
-other errors propagate unchanged.
+other errors propagate unchanged. Opening a fresh database creates its schema (alembic
+migrations), which fails and corrupts it when processes race; the first open in each
+process therefore holds an exclusive ``flock`` on ``<db>.lock`` (POSIX only).
 """
 from __future__ import annotations
 
 import functools
 import json
+import logging
 import math
 import os
 import random
@@ -39,6 +42,7 @@ EPISODE_COLUMNS = ("id", "success", "oracle_success", "final_distance", "path_le
 LOCK_RETRIES = 10
 _METRIC_RENAME = {"end_reasons": "end_reason", "fallbacks": "fallback"}
 _BAD_KEY = re.compile(r"[^\w./\- ]")
+_log = logging.getLogger(__name__)
 
 
 # ------------------------------------------------------------------------- client
@@ -55,7 +59,31 @@ def _retry(fn, *args, **kw):
         except Exception as e:  # noqa: BLE001 - only lock errors are retried
             if attempt == LOCK_RETRIES - 1 or not _locked(e):
                 raise
+            _log.info("%s: database locked, retry %d/%d", getattr(fn, "__name__", fn), attempt + 1, LOCK_RETRIES)
             time.sleep(min(0.05 * 2 ** attempt, 3.0) * (0.5 + random.random()))
+
+
+@functools.cache
+def _open_store(uri: str) -> None:
+    """Open the store once per process; for SQLite under an exclusive file lock beside the
+    database, since concurrent first-time schema creation (alembic) corrupts a fresh DB."""
+    from mlflow import MlflowClient
+
+    db = _sqlite_db(uri)
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        fcntl = None
+    if db is None or fcntl is None:
+        _retry(MlflowClient, uri)
+        return
+    db.parent.mkdir(parents=True, exist_ok=True)
+    with open(db.with_name(db.name + ".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            _retry(MlflowClient, uri)
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
 
 
 class _Client:
@@ -64,6 +92,7 @@ class _Client:
     def __init__(self, uri: str):
         from mlflow import MlflowClient
 
+        _open_store(uri)
         self.raw = _retry(MlflowClient, uri)
 
     def __getattr__(self, name):
@@ -87,13 +116,14 @@ def artifact_root(log_dir) -> str:
     return (Path(log_dir).expanduser().resolve() / "mlartifacts").as_uri()
 
 
-def _sqlite_dir(uri: str) -> Path | None:
+def _sqlite_db(uri: str) -> Path | None:
+    """The database file of a ``sqlite:`` URI (None for other stores and in-memory DBs)."""
     if not uri.startswith("sqlite:"):
         return None
     from sqlalchemy.engine import make_url
 
     db = make_url(uri).database
-    return Path(db).resolve().parent if db and db != ":memory:" else None
+    return Path(db).resolve() if db and db != ":memory:" else None
 
 
 def _safe_name(name: str) -> str:
@@ -115,8 +145,8 @@ def get_or_create_experiment(uri: str, name: str) -> str:
         if exp.lifecycle_stage == "deleted":
             client.restore_experiment(exp.experiment_id)
         return exp.experiment_id
-    log_dir = _sqlite_dir(uri)
-    location = f"{artifact_root(log_dir)}/{_safe_name(name)}" if log_dir else None
+    db = _sqlite_db(uri)
+    location = f"{artifact_root(db.parent)}/{_safe_name(name)}" if db else None
     try:
         return client.create_experiment(name, artifact_location=location)
     except MlflowException as e:
@@ -184,11 +214,9 @@ def start_job_run(uri: str, experiment: str, run_name: str, parent_run_id: str |
 
 def finish_run(uri: str, run_id: str, status: str = "FINISHED") -> None:
     """Terminate a run with ``status`` (FINISHED, FAILED or KILLED)."""
-    from mlflow.entities import RunStatus
-
     if status not in ("FINISHED", "FAILED", "KILLED"):
         raise ValueError(f"finish_run: status must be FINISHED, FAILED or KILLED, got {status!r}")
-    _Client(uri).set_terminated(run_id, RunStatus.to_string(RunStatus.from_string(status)))
+    _Client(uri).set_terminated(run_id, status)
 
 
 def _tags(tags: dict) -> dict[str, str]:
@@ -454,7 +482,8 @@ def _attached_logger_cls():
             elif self._initialized and self._checkpoint_callback:
                 self._scan_and_log_checkpoints(self._checkpoint_callback)
 
-    AttachedMLFlowLogger.__module__ = __name__  # picklable through the module __getattr__
+    AttachedMLFlowLogger.__module__ = __name__  # picklable through the module's __getattr__
+    AttachedMLFlowLogger.__qualname__ = "AttachedMLFlowLogger"
     return AttachedMLFlowLogger
 
 
@@ -467,6 +496,7 @@ def __getattr__(name):
 def lightning_logger(uri: str, run_id: str, **kw):
     """Lightning ``MLFlowLogger`` writing into the existing run ``run_id`` (``kw``: e.g.
     ``prefix``, ``log_model``). Note: its first use calls ``mlflow.set_tracking_uri(uri)``."""
+    _open_store(uri)
     return _attached_logger_cls()(tracking_uri=uri, run_id=run_id, **kw)
 
 
@@ -481,7 +511,7 @@ def read_sweep(uri: str, parent_run_id: str):
     exp_id = client.get_run(parent_run_id).info.experiment_id
     runs, token = [], None
     while True:
-        page = client.search_runs([exp_id], f"tags.`{PARENT_TAG}` = '{parent_run_id}'", max_results=1000,
+        page = client.search_runs([exp_id], f"tags.{PARENT_TAG} = '{parent_run_id}'", max_results=1000,
                                   order_by=["attributes.start_time ASC"], page_token=token)
         runs += list(page)
         token = page.token

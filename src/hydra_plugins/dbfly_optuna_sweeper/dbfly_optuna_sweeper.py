@@ -13,24 +13,29 @@ Search space (`hydra.sweeper.params`, override key -> spec string):
     int(low, high)    int(low, high, step=4)      int(low, high, log=true)
     choice(v1, v2, ...)   values: ints, floats, true/false, null, bare or quoted strings
 
+On the command line quote the spec, Hydra's grammar has its own float()/int()/choice():
+`'+hydra.sweeper.params.lr="float(1e-5, 1e-3, log=true)"'` (`+` for a key new to params).
+
 Command-line overrides that are not sweeps (`key=value`) are fixed for every trial; sweep
 overrides (`key=a,b`, `choice(...)`, `range(...)`) are rejected: put them in `params`.
 
 The study lives in `storage` (`sqlite:///file.db`, any SQLAlchemy URL, or
-`journal:///file.log` for Optuna's JournalStorage; default `sqlite:///<sweep dir>/optuna.db`).
+`journal:///file.log` for Optuna's JournalStorage, paths as for sqlite: 3 slashes then a
+relative path, 4 for an absolute one; default `sqlite:///<sweep dir>/optuna.db`).
 Re-running with the same storage and `study_name` resumes: finished trials (COMPLETE,
-PRUNED, FAIL) count toward `n_trials`. Each job gets the env vars DBFLY_OPTUNA_STORAGE,
+PRUNED, FAIL) count toward `n_trials`; RUNNING ones (another worker's, or left by a killed
+sweep) are logged and not counted. With a `seed`, run k of a study seeds its sampler with
+seed + (trials already in the study), so a resumed run does not replay earlier params. Each job gets the env vars DBFLY_OPTUNA_STORAGE,
 DBFLY_OPTUNA_STUDY, DBFLY_OPTUNA_TRIAL, DBFLY_OPTUNA_PRUNER (through `hydra.job.env_set`,
 so any launcher carries them); `report(step, value)` and `should_prune()` use them.
 Results go to `<sweep dir>/optuna_results.yaml` after every batch.
 """
 
-from __future__ import annotations
-
+# no `from __future__ import annotations`: Hydra's plugin scan executes this module before it
+# is in sys.modules, where dataclasses cannot resolve string annotations.
 import json
 import logging
 import math
-import os
 import re
 import traceback
 from dataclasses import dataclass, field
@@ -45,14 +50,19 @@ from hydra.plugins.sweeper import Sweeper
 from hydra.types import HydraContext, TaskFunction
 from omegaconf import DictConfig, OmegaConf
 
+from hydra_plugins.dbfly_optuna_sweeper import (
+    ENV_PRUNER,
+    ENV_STORAGE,
+    ENV_STUDY,
+    ENV_TRIAL,
+    make_pruner,
+    open_storage,
+)
+
 # optuna is imported lazily: Hydra's plugin scan imports this module in every Hydra app.
 
 log = logging.getLogger(__name__)
 
-ENV_STORAGE = "DBFLY_OPTUNA_STORAGE"
-ENV_STUDY = "DBFLY_OPTUNA_STUDY"
-ENV_TRIAL = "DBFLY_OPTUNA_TRIAL"
-ENV_PRUNER = "DBFLY_OPTUNA_PRUNER"
 RESULTS_FILE = "optuna_results.yaml"
 
 
@@ -181,7 +191,7 @@ def _quote(s: str) -> str:
     raise HydraException(f"cannot quote {s!r} as a Hydra override value")
 
 
-# ---------------------------------------------------------------- storage, sampler, pruner
+# ---------------------------------------------------------------- storage, pruner
 def _absolute_storage(url: str) -> str:
     """Relative sqlite/journal paths made absolute (jobs may run in another cwd)."""
     for prefix in ("sqlite:///", "journal:///"):
@@ -190,16 +200,6 @@ def _absolute_storage(url: str) -> str:
             path.parent.mkdir(parents=True, exist_ok=True)
             return prefix + str(path)
     return url
-
-
-def _storage(url: str):
-    import optuna
-
-    if url.startswith("journal:///"):
-        from optuna.storages.journal import JournalFileBackend, JournalStorage
-
-        return JournalStorage(JournalFileBackend(url[len("journal:///") - 1:]))
-    return optuna.storages.RDBStorage(url)
 
 
 def _pruner_spec(conf: Mapping[str, Any]) -> str:
@@ -212,57 +212,8 @@ def _pruner_spec(conf: Mapping[str, Any]) -> str:
     return "median:" + ":".join(str(int(conf.get(k, d))) for k, d in zip(keys, (5, 0, 1)))
 
 
-def make_pruner(spec: str):
-    """'none' or 'median:<n_startup_trials>:<n_warmup_steps>:<interval_steps>'."""
-    import optuna
-
-    if spec in ("", "none"):
-        return optuna.pruners.NopPruner()
-    _, a, b, c = spec.split(":")
-    return optuna.pruners.MedianPruner(int(a), int(b), int(c))
-
-
 def _redact(url: str) -> str:
     return re.sub(r"://([^:/@]+):[^@/]*@", r"://\1:***@", url)
-
-
-# ---------------------------------------------------------------- job side API
-_current: Dict[tuple, Any] = {}
-
-
-def current_trial():
-    """The running trial of this job (an `optuna.Trial`), or None outside a dbfly_optuna sweep."""
-    key = tuple(os.environ.get(k) for k in (ENV_STORAGE, ENV_STUDY, ENV_TRIAL, ENV_PRUNER))
-    if not all(key[:3]):
-        return None
-    if key not in _current:
-        import optuna
-
-        study = optuna.load_study(
-            study_name=key[1], storage=_storage(key[0]), pruner=make_pruner(key[3] or "none")
-        )
-        tid = study._storage.get_trial_id_from_study_id_trial_number(study._study_id, int(key[2]))
-        _current.clear()
-        _current[key] = optuna.Trial(study, tid)
-    return _current[key]
-
-
-def report(step: int, value: float) -> None:
-    """Report an intermediate value of the running trial (no-op outside a sweep)."""
-    trial = current_trial()
-    if trial is not None:
-        trial.report(float(value), int(step))
-
-
-def should_prune() -> bool:
-    """Whether the pruner stops the running trial now (False outside a sweep); when True,
-    return `pruned_result()` (or a dict with `pruned: True`) or raise optuna.TrialPruned."""
-    trial = current_trial()
-    return bool(trial is not None and trial.should_prune())
-
-
-def pruned_result(**extra: Any) -> Dict[str, Any]:
-    return {"pruned": True, **extra}
 
 
 # ---------------------------------------------------------------- the sweeper
@@ -283,7 +234,7 @@ class DBFlyOptunaSweeper(Sweeper):
         self.pruner_spec = _pruner_spec(pruner or {})
         self.params = dict(params or {})
         try:
-            self.distributions = {k: parse_search_space(k, v) for k, v in self.params.items()}
+            self.distributions = {k.lstrip("+"): parse_search_space(k, v) for k, v in self.params.items()}
         except ValueError as e:
             raise HydraException(str(e)) from None
         self.hydra_context: Optional[HydraContext] = None
@@ -327,7 +278,7 @@ class DBFlyOptunaSweeper(Sweeper):
 
         url = _absolute_storage(self.storage_url or f"sqlite:///{sweep_dir / 'optuna.db'}")
         name = self.study_name or str(self.config.hydra.job.name)
-        storage = _storage(url)
+        storage = open_storage(url)
         study = optuna.create_study(study_name=name, storage=storage,
                                     pruner=make_pruner(self.pruner_spec),
                                     direction=self.direction, load_if_exists=True)
@@ -353,7 +304,7 @@ class DBFlyOptunaSweeper(Sweeper):
             trials = [study.ask(self.distributions) for _ in range(min(self.n_jobs, self.n_trials - n_done))]
             batch = []
             for t in trials:
-                ovs = [f"{k}={_fmt_value(t.params[k.lstrip('+~')])}" for k in self.params]
+                ovs = [f"{k}={_fmt_value(t.params[k.lstrip('+')])}" for k in self.params]
                 t.set_user_attr("overrides", ovs)
                 batch.append(fixed + ovs + env_common + [f"++hydra.job.env_set.{ENV_TRIAL}={t.number}"])
             try:
