@@ -4,6 +4,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO_DIR ?= outputs/demo
+DEMO_EXPERIMENT ?= demo
+BENCH := $(DEMO_DIR)/benchmark
+LOG_DIR := $(DEMO_DIR)/logs
+REPORT_DIR ?= reports/demo
 
 .PHONY: setup demo test bench clean
 
@@ -16,12 +20,18 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: setup
-	$(VENV)/bin/dbfly-data generate benchmark=small data.root=$(DEMO_DIR)/benchmark hydra.run.dir=$(DEMO_DIR)/generate
-	$(VENV)/bin/dbfly-data stats data.root=$(DEMO_DIR)/benchmark hydra.run.dir=$(DEMO_DIR)/stats
-	$(VENV)/bin/dbfly-data preview data.root=$(DEMO_DIR)/benchmark preview.split=test hydra.run.dir=$(DEMO_DIR)/preview
-	for p in random fixed expert; do \
-	  $(VENV)/bin/dbfly-eval policy=$$p data.root=$(DEMO_DIR)/benchmark eval.progress=false \
-	    hydra.run.dir=$(DEMO_DIR)/eval/$$p || exit 1; done
+	$(VENV)/bin/dbfly-data generate benchmark=small data.root=$(BENCH) hydra.run.dir=$(DEMO_DIR)/generate
+	$(VENV)/bin/dbfly-data stats data.root=$(BENCH) hydra.run.dir=$(DEMO_DIR)/stats
+	$(VENV)/bin/dbfly-data preview data.root=$(BENCH) preview.split=test hydra.run.dir=$(DEMO_DIR)/preview
+	rm -rf $(DEMO_DIR)/sweep
+	$(VENV)/bin/dbfly-train experiment=$(DEMO_EXPERIMENT) data.root=$(BENCH) paths.log_dir=$(LOG_DIR) \
+	  hydra.sweep.dir=$(DEMO_DIR)/sweep
+	$(VENV)/bin/dbfly-report report.sweep_dir=$(DEMO_DIR)/sweep report.out_dir=$(REPORT_DIR) paths.log_dir=$(LOG_DIR) \
+	  report.label_stats=$(DEMO_DIR)/stats/label_stats.json report.parent_run=$$(cat $(DEMO_DIR)/sweep/mlflow_parent_run_id) \
+	  hydra.run.dir=$(DEMO_DIR)/report
+	@echo
+	@echo "MLflow dashboard:  $(VENV)/bin/mlflow ui --backend-store-uri sqlite:///$(abspath $(LOG_DIR))/mlflow.db"
+	@echo "A Rerun recording: $(VENV)/bin/rerun $$(ls $(DEMO_DIR)/sweep/*/recordings/test/*.rrd | head -1)"
 
 test: setup
 	$(PY) -m pytest

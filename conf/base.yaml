@@ -12,6 +12,7 @@ defaults:
   - _self_
 
 seed: 42
+threads: null  # torch intra-op threads per job (1 when jobs run in parallel on a small machine)
 # resolution the procedural views are rendered at, in training and in closed loop alike: the
 # VLM policy's model input size when policy=vlm (no resize in between), else data.image_size
 render_size: ${oc.select:policy.render_size,${data.image_size}}

@@ -2,9 +2,12 @@
 # The embedded demo (make demo): the small procedural benchmark, the baselines and all eight
 # variants with the tiny model, each evaluated on test / unobject / unscene, tracked in MLflow.
 # CPU-sized: training capped at train.max_train_samples samples per variant.
+defaults:
+  - override /hydra/launcher: local_parallel
 study: demo
+threads: 1  # two jobs in parallel on two cores
 train:
-  max_train_samples: 1200
+  max_train_samples: 1000
   max_val_samples: 16
 eval:
   progress: false

@@ -1,6 +1,7 @@
 """MLflow tracking: parent/nested runs, job logging, concurrency, Lightning logger (tmp SQLite store)."""
 import json
 import multiprocessing as mp
+import pickle
 from pathlib import Path
 
 import pytest
@@ -8,6 +9,7 @@ import pytest
 pytest.importorskip("mlflow")
 
 from mlflow import MlflowClient  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
 
 from dbfly.tracking import mlflow_log as ml  # noqa: E402
 
@@ -130,7 +132,8 @@ def test_sweep_logging(store):
                                   label_stats=seed == 0, adapter=seed == 0)
         rid = ml.start_job_run(uri, "ignored-uses-parent-exp", name, parent_run_id=ml.read_parent_marker(tmp / "sweep"))
         flags = dict(FLAGS, name=variant)
-        s = ml.log_job(uri, rid, d, _config(seed, variant), variant_flags=flags, git_rev="c" * 40, recordings_max=5)
+        cfg = _config(seed, variant) if seed == 0 else OmegaConf.create(_config(seed, variant))
+        s = ml.log_job(uri, rid, d, cfg, variant_flags=flags, git_rev="c" * 40, recordings_max=5)
         ml.finish_run(uri, rid)
         logged[name] = (rid, metrics, s, flags)
 
@@ -158,7 +161,8 @@ def test_sweep_logging(store):
         assert run.data.tags[ml.GIT_TAG] == "c" * 40 and run.data.tags["dbfly.role"] == "job"
         top = {f.path for f in client.list_artifacts(rid)}
         assert {"config.json", "metrics.json", "records", "episodes_test.json", "episodes_unobject.json"} <= top
-        assert {f.path for f in client.list_artifacts(rid, "records")} == {"records/test.jsonl", "records/unobject.jsonl"}
+        records = {f.path for f in client.list_artifacts(rid, "records")}
+        assert records == {"records/test.jsonl", "records/unobject.jsonl"}
         exp = run.info.experiment_id
         table = client.load_table(exp, "episodes_test.json", run_ids=[rid])
         assert list(table.columns) == list(ml.EPISODE_COLUMNS) and len(table) == 4
@@ -238,6 +242,7 @@ def test_lightning_logger_writes_into_run(store):
     assert [(m.value, m.step) for m in hist] == [(0.5, 3)]
     run = client.get_run(rid)
     assert run.data.params["lr"] == "0.0001" and run.info.status == "RUNNING" and logger.run_id == rid
+    assert pickle.loads(pickle.dumps(logger)).run_id == rid  # e.g. for spawned DDP workers
     ml.finish_run(uri, rid, "FAILED")
     assert client.get_run(rid).info.status == "FAILED"
 

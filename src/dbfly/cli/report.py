@@ -91,8 +91,9 @@ def task(cfg: DictConfig):
         print(f"note: {len(missing)} job directories without metrics.json were left out: {missing[:5]}")
     if r.get("parent_run") and cfg.tracking.enabled:
         from ..tracking import mlflow_log as ml
+        from ..tracking.jobs import log_report
 
-        ml.log_report(ml.tracking_uri(cfg.tracking.uri, cfg.tracking.log_dir), r.parent_run, out_root)
+        log_report(ml.tracking_uri(cfg.tracking.uri, cfg.tracking.log_dir), r.parent_run, out_root)
     print(f"report written under {out_root}")
     return written
 

@@ -128,6 +128,10 @@ def cmd_train(cfg: DictConfig) -> dict:
     from .eval import build_settings, sim_factory
 
     out = run_dir()
+    if cfg.get("threads"):
+        import torch
+
+        torch.set_num_threads(int(cfg.threads))
     check_ddp_launch(cfg)
     _install_renderer(cfg)  # procedural episodes render their views from scene.json
     tracker = JobTracker.from_config(cfg, out)

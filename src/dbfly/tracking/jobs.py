@@ -89,4 +89,19 @@ class SweepCallback(_HydraCallback):
         name = config.get("study") or sweep.name
         run_id = ml.create_parent_run(uri, exp, str(name), tags={"dbfly.sweep_dir": str(sweep)})
         ml.write_parent_marker(sweep, run_id)
+        self._parent = (uri, run_id)
         log.info("MLflow parent run %s for sweep %s", run_id, sweep)
+
+    def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
+        parent = getattr(self, "_parent", None)
+        if parent is not None:
+            from . import mlflow_log as ml
+
+            ml.finish_run(parent[0], parent[1], "FINISHED")
+
+
+def log_report(uri: str, run_id: str, report_dir: Path) -> None:
+    """The report's files (tables, plots) as artifacts of the sweep's parent run."""
+    from mlflow import MlflowClient
+
+    MlflowClient(uri).log_artifacts(run_id, str(report_dir), artifact_path="report")

@@ -64,36 +64,27 @@ def _retry(fn, *args, **kw):
 
 
 @functools.cache
-def _open_store(uri: str) -> None:
-    """Open the store once per process; for SQLite under an exclusive file lock beside the
-    database, since concurrent first-time schema creation (alembic) corrupts a fresh DB."""
+def _open_store(uri: str):
+    """One ``MlflowClient`` per URI and process. A fresh SQLite database gets its schema on
+    first open (alembic), which corrupts it when processes race: opened under ``flock(<db>.lock)``."""
     from mlflow import MlflowClient
 
     db = _sqlite_db(uri)
-    try:
-        import fcntl
-    except ImportError:  # not POSIX: no lock
-        fcntl = None
-    if db is None or fcntl is None:
-        _retry(MlflowClient, uri)
-        return
+    if db is None or os.name != "posix":
+        return _retry(MlflowClient, uri)
+    import fcntl
+
     db.parent.mkdir(parents=True, exist_ok=True)
-    with open(db.with_name(db.name + ".lock"), "a") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
-        try:
-            _retry(MlflowClient, uri)
-        finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+    with open(f"{db}.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        return _retry(MlflowClient, uri)
 
 
 class _Client:
-    """An ``MlflowClient`` whose every method call goes through :func:`_retry`."""
+    """The process's ``MlflowClient`` for ``uri``, every method call going through :func:`_retry`."""
 
     def __init__(self, uri: str):
-        from mlflow import MlflowClient
-
-        _open_store(uri)
-        self.raw = _retry(MlflowClient, uri)
+        self.raw = _open_store(uri)
 
     def __getattr__(self, name):
         attr = getattr(self.raw, name)
@@ -173,9 +164,8 @@ def write_parent_marker(sweep_dir, run_id: str) -> Path:
     d = Path(sweep_dir)
     d.mkdir(parents=True, exist_ok=True)
     path = d / PARENT_MARKER
-    fd, tmp = tempfile.mkstemp(dir=d, prefix=PARENT_MARKER + ".")
-    with os.fdopen(fd, "w") as f:
-        f.write(run_id + "\n")
+    tmp = path.with_name(f"{PARENT_MARKER}.{os.getpid()}.tmp")
+    tmp.write_text(run_id + "\n")
     os.replace(tmp, path)
     return path
 
@@ -305,8 +295,7 @@ def flatten_metrics(metrics: dict) -> dict[str, float]:
     out: dict[str, float] = {}
     for split, m in metrics.items():
         if isinstance(m, dict):
-            for k, v in m.items():
-                _metric_leaf(out, f"{split}/{_METRIC_RENAME.get(k, k)}", v)
+            _metric_leaf(out, str(split), m)
     return out
 
 
@@ -393,6 +382,10 @@ def log_job(uri: str, run_id: str, run_dir, config: dict, variant_flags: dict | 
     from mlflow.entities import Metric
     from mlflow.utils.validation import MAX_METRICS_PER_BATCH
 
+    if not isinstance(config, dict):  # an OmegaConf DictConfig
+        from omegaconf import OmegaConf
+
+        config = OmegaConf.to_container(config, resolve=True)
     run_dir = Path(run_dir)
     client = _Client(uri)
     s: dict[str, Any] = {"run_id": run_id, "params": 0, "param_conflicts": [], "params_truncated": [],
@@ -402,7 +395,7 @@ def log_job(uri: str, run_id: str, run_dir, config: dict, variant_flags: dict | 
     params = flatten_params(config)
     flags = {f"variant.{k}": _param_str(v) for k, v in (variant_flags or {}).items()}
     _log_params(client, run_id, {**{k: v for k, v in params.items() if k not in flags}, **flags}, s)
-    client.log_dict(run_id, config, "config.json")
+    client.log_text(run_id, json.dumps(config, indent=2, default=str), "config.json")
     s["artifacts"].append("config.json")
     client.set_tag(run_id, "dbfly.run_dir", str(run_dir.resolve()))
     if git_rev:

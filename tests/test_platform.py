@@ -1,0 +1,105 @@
+"""The experiment platform: every study and variant composes; the demo's path (a multirun with
+an MLflow parent run and nested job runs, then the report) end to end in the smoke setting."""
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+EXPERIMENTS = sorted(p.stem for p in (ROOT / "experiments").glob("*.yaml"))
+JOBS = sorted(p.stem for p in (CONF / "job").glob("*.yaml"))
+
+
+def compose_train(overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="train_app", overrides=overrides, return_hydra_config=True)
+
+
+def test_studies_are_present():
+    assert {"table2_comparison", "table3_ablation", "table4_sampling", "demo", "demo_smoke", "optuna_search"} <= set(EXPERIMENTS)
+
+
+@pytest.mark.parametrize("experiment", EXPERIMENTS)
+def test_every_experiment_composes(experiment):
+    cfg = compose_train([f"experiment={experiment}"])
+    assert cfg.study == experiment
+    assert cfg.hydra.mode.name == "MULTIRUN"
+    params = cfg.hydra.sweeper.params
+    if experiment != "optuna_search":
+        jobs = str(params["+job"]).split(",")
+        assert set(jobs) <= set(JOBS)
+    else:
+        assert cfg.hydra.sweeper.metric == "val_SR" and cfg.train.val_closed_loop
+
+
+@pytest.mark.parametrize("job", JOBS)
+def test_every_job_composes(job):
+    cfg = compose_train([f"+job={job}"])
+    assert cfg.job_name == job
+    if job in ("random", "fixed", "expert"):
+        assert cfg.policy.name == job
+    else:
+        assert cfg.policy.name == "vlm"
+        assert cfg.variant.name == ("full" if job == "zero_shot" else job)
+    assert cfg.train.enabled == (job != "zero_shot")
+
+
+def test_paper_studies_cover_the_paper_rows():
+    from dbfly.report.tables import STUDIES
+
+    for study in ("table2_comparison", "table3_ablation", "table4_sampling"):
+        cfg = compose_train([f"experiment={study}"])
+        ours = set(str(cfg.hydra.sweeper.params["+job"]).split(","))
+        assert ours == {k for k, *_ in STUDIES[study] if k is not None}
+
+
+def test_model_and_trainer_groups_compose():
+    cfg = compose_train(["model=qwen3vl_8b", "model.path=/ckpt", "trainer=fsdp"])
+    assert cfg.model.finetune == "lora" and cfg.model.lora.r == 8 and cfg.model.lora.alpha == 16
+    assert cfg.train.lr == 1e-4 and cfg.train.accumulate_grad_batches == 16 and cfg.train.batch_size == 1
+    assert cfg.train.max_epochs == 2 and cfg.train.warmup_ratio == 0.1
+    assert cfg.trainer.precision == "bf16-mixed" and "FSDP" in cfg.trainer.strategy._target_
+    assert compose_train(["trainer=ddp"]).trainer.strategy == "ddp"
+
+
+def test_demo_smoke_sweep_tracks_and_reports(tiny_bench, tmp_path):
+    sweep, logs = tmp_path / "sweep", tmp_path / "logs"
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "experiment=demo_smoke", f"data.root={tiny_bench}",
+                        f"paths.log_dir={logs}", f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.sweep.dir={sweep}"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    from dbfly.tracking.mlflow_log import read_sweep, tracking_uri
+
+    parent = (sweep / "mlflow_parent_run_id").read_text().strip()
+    df = read_sweep(tracking_uri(None, logs), parent)
+    assert sorted(df["run_name"]) == ["fixed", "full", "random", "wo_vgsd"]
+    assert set(df["status"]) == {"FINISHED"}
+    jobs = {json.loads((d / "config.json").read_text())["job_name"]: d for d in sweep.iterdir() if (d / "config.json").exists()}
+    for name, d in jobs.items():
+        recs = [json.loads(x) for x in (d / "records" / "test.jsonl").read_text().splitlines()]
+        sr = 100.0 * sum(x["success"] for x in recs) / len(recs)
+        assert float(df.loc[df["run_name"] == name, "metrics.test/SR"].iloc[0]) == pytest.approx(sr)
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.report", f"report.sweep_dir={sweep}", f"report.out_dir={tmp_path / 'rep'}",
+                        f"paths.log_dir={logs}", f"report.parent_run={parent}", f"hydra.run.dir={tmp_path / 'r'}"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    md = (tmp_path / "rep" / "table3_ablation" / "table3_ablation.md").read_text()
+    tex = (tmp_path / "rep" / "table3_ablation" / "table3_ablation.tex").read_text()
+    assert "\\toprule" in tex and "\\multicolumn" in tex
+    # the DBFly row's Test NE equals the mean final distance of the full job's records (cap 500 m)
+    recs = [json.loads(x) for x in (jobs["full"] / "records" / "test.jsonl").read_text().splitlines()]
+    d = [x["final_distance"] for x in recs if x["final_distance"] <= 500]
+    row = next(line for line in md.splitlines() if line.startswith("| DBFly"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[5] == f"{sum(d) / len(d):.2f}" and cells[6] == "16.83"  # ours, then the paper's Test NE
+    assert (tmp_path / "rep" / "table3_ablation" / "sr_spl.png").stat().st_size > 1000
+    # the report is logged to the parent run
+    from mlflow import MlflowClient
+
+    arts = [a.path for a in MlflowClient(tracking_uri(None, logs)).list_artifacts(parent, "report")]
+    assert any("table3_ablation" in a for a in arts)
