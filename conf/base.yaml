@@ -29,10 +29,10 @@ preview:
 
 hydra:
   run:
-    dir: ${paths.output_dir}/${hydra:job.name}/${command}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: ${paths.output_dir}/${hydra:job.name}/${command}/${now:%Y-%m-%d_%H-%M-%S}_${oc.select:job_name,${variant.name}}_seed${seed}
   sweep:
     dir: ${paths.output_dir}/multirun/${hydra:job.name}/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra:job.num}
+    subdir: ${hydra:job.num}_${oc.select:job_name,${variant.name}}_seed${seed}  # run dirs named after the job and seed
   job:
     chdir: false
 bench:

@@ -9,6 +9,7 @@ threads: 1  # two jobs in parallel on two cores
 train:
   max_train_samples: 1000
   max_val_samples: 16
+  num_workers: 0  # jobs already run two at a time
 eval:
   progress: false
   rerun: first:3

@@ -36,7 +36,7 @@ def sweep_job_dirs(sweep_dir: Path) -> list[Path]:
     """Hydra's numbered job directories of a multirun (finished or not)."""
     if not sweep_dir.is_dir():
         sys.exit(f"dbfly-report: sweep directory {sweep_dir} does not exist")
-    return [p for p in sweep_dir.iterdir() if p.is_dir() and (p.name.isdigit() or (p / "config.json").is_file())]
+    return [p for p in sweep_dir.iterdir() if p.is_dir() and (p.name.split("_")[0].isdigit() or (p / "config.json").is_file())]
 
 
 def parent_run_dirs(cfg: DictConfig, parent_run: str) -> list[str]:
@@ -78,9 +78,15 @@ def task(cfg: DictConfig):
         print(to_markdown(study_table(study, agg, paper), study))
         print()
     extra = out_root / (r.get("name") or "sweep")
-    job_dirs = [Path(j["dir"]) for j in jobs]
-    recs = [json.loads(line) for d in job_dirs for f in sorted((d / "records").glob("test*.jsonl"))
-            for line in f.read_text().splitlines()[:2] if line.strip()]
+    # sample episodes of the jobs that answer a maneuver (coloured by action), DBFly first
+    order = sorted(jobs, key=lambda j: (j["key"] != "full", j["key"] in ("random", "fixed", "expert"), j["key"]))
+    recs = []
+    for j in order:
+        for f in sorted((Path(j["dir"]) / "records").glob("test*.jsonl")):
+            for line in f.read_text().splitlines()[:2]:
+                if line.strip():
+                    rec = json.loads(line)
+                    recs.append(dict(rec, id=f"{j['key']}: {rec['id']}"))
     if recs:
         written["trajectories"] = str(plot_trajectories(recs, extra / "trajectories.png"))
     stats = next((p for p in (Path(x) for x in ([r.label_stats] if r.get("label_stats") else [])) if p.is_file()), None)

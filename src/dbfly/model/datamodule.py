@@ -1,6 +1,7 @@
 """Labelled samples of a variant as a LightningDataModule (train / held-out val slice of train)."""
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -112,7 +113,9 @@ class DBFlyDataModule(L.LightningDataModule):
         return DataLoader(ds, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
                           collate_fn=Collator(self.pad_token_id, padding_side="right"),
                           generator=__import__("torch").Generator().manual_seed(self.kw["seed"]) if shuffle else None,
-                          persistent_workers=self.num_workers > 0)
+                          persistent_workers=self.num_workers > 0,
+                          # fork: the dataset holds the processor and the episodes, cheap to inherit
+                          multiprocessing_context="fork" if self.num_workers > 0 and sys.platform == "linux" else None)
 
     def train_dataloader(self):
         return self._loader(self.train_set, True)
