@@ -1,5 +1,6 @@
 # @package _global_
-# The embedded demo (make demo): the small procedural benchmark, the baselines and all eight
+# The embedded demo (make demo): the small procedural benchmark, the baselines (random, fixed,
+# expert, the zero-shot base model, the two direct-mapping styles) and all eight
 # variants with the tiny model, each evaluated on test / unobject / unscene, tracked in MLflow.
 # CPU-sized: training capped at train.max_train_samples samples per variant.
 defaults:
@@ -17,4 +18,4 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      +job: random,fixed,expert,full,wo_vgsd,wo_smdc,wo_corr,wo_stop,wo_s,wo_cv,wo_cvs
+      +job: random,fixed,expert,zero_shot,traveluav_style,dg3vln_style,full,wo_vgsd,wo_smdc,wo_corr,wo_stop,wo_s,wo_cv,wo_cvs

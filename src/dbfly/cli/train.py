@@ -76,6 +76,12 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
     trainer = instantiate(cfg.trainer, callbacks=callbacks, logger=loggers)
     dm.setup("fit")
     log.info("training samples: %s", json.dumps({k: v for k, v in dm.report.items() if k != "load_report"}))
+    from ..data.samples import label_counts
+
+    labels = dm.sample_set.labels  # the job's label statistics (MLflow logs them as a table)
+    write_json(out / "label_stats.json", {"train": {
+        "samples": len(labels), "excluded": dm.report["excluded"], "labels_kept": label_counts(labels, labels.kept),
+        "sampling": dm.report["sampling"]}})
     trainer.fit(module, datamodule=dm, ckpt_path=t.resume)
     weights = export_weights(module, processor, out, cfg.model.finetune)
     summary = {"variant": variant.name, "weights": str(weights), "data": dm.report,
