@@ -100,15 +100,9 @@ def _rotation_rows(q: np.ndarray) -> np.ndarray:
 
 
 def _to_body(R: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """R^T d as components (3,...,n) for R (3,3,n) and d (3,...,n); n last keeps rows long."""
-    ext = (None,) * (d.ndim - 2) + (slice(None),)
-    out = np.empty_like(d)
-    tmp = np.empty_like(d[0])
-    for i in range(3):
-        np.multiply(d[0], R[0, i][ext], out=out[i])
-        out[i] += np.multiply(d[1], R[1, i][ext], out=tmp)
-        out[i] += np.multiply(d[2], R[2, i][ext], out=tmp)
-    return out
+    """R^T d as components (3,...,n) for R (3,3,n) and d (3,...,n); n last keeps rows long.
+    (one einsum pass reads d once per output component: faster than nine broadcast products)"""
+    return np.einsum("j...n,jin->i...n", d, R)
 
 
 def _future_indices(starts: np.ndarray, ends: np.ndarray, frame: np.ndarray, ep: np.ndarray, K: int, stride: int) -> np.ndarray:
