@@ -147,7 +147,9 @@ def make_episode(split: str, index: int, prior_wanted: str, cfg: dict, specs: li
         obj_yaw = float(rng.uniform(-math.pi, math.pi))
         oid = add_object(world, cat, colour, xy, obj_yaw, rng)
         target = world.object_center(oid)
-        _add_distractors(world, cat, colour, target, categories, cfg, rng)
+        missed = _add_distractors(world, cat, colour, target, categories, cfg, rng)
+        if missed:  # no free spot near the target: fewer distractors in this episode, counted
+            retries["distractor_not_placed"] += missed
         start, yaw = sample_start(target, prior_wanted, cfg, rng)
         if np.any(np.abs(start[:2]) > WORLD_EXTENT - 5) or world.obstacle_hit(start[None], clearance=3.0)[0]:
             retries["start_blocked"] += 1
@@ -181,9 +183,11 @@ def make_episode(split: str, index: int, prior_wanted: str, cfg: dict, specs: li
     raise GenerationError(f"{split}[{index}]: no valid episode after {max_tries} draws ({dict(retries)})")
 
 
-def _add_distractors(world, cat, colour, target, categories, cfg, rng):
-    """Other categories, or the same category in another colour, near the target."""
+def _add_distractors(world, cat, colour, target, categories, cfg, rng) -> int:
+    """Other categories, or the same category in another colour, near the target; returns how
+    many of the drawn distractors found no place."""
     lo, hi = cfg["distractors"]
+    missed = 0
     for _ in range(int(rng.integers(lo, hi + 1))):
         if rng.random() < 0.35:
             d_cat, d_col = cat, [c for c in COLOURS if c != colour][int(rng.integers(len(COLOURS) - 1))]
@@ -193,6 +197,9 @@ def _add_distractors(world, cat, colour, target, categories, cfg, rng):
         xy = sample_object_position(world, d_cat, rng, center=target[:2], radius=35.0)
         if xy is not None and np.linalg.norm(xy - target[:2]) > 6.0:
             add_object(world, d_cat, d_col, xy, float(rng.uniform(-math.pi, math.pi)), rng)
+        else:
+            missed += 1
+    return missed
 
 
 def _job(args):
