@@ -7,6 +7,7 @@ max_abs: 100.0  # m; a body waypoint coordinate beyond this is a counted fault
 num_shards: 1
 shard_index: 0
 rerun: first:10  # all | failures | none | first:N
+sim_retries: 2  # re-runs of an episode from its start after a recoverable simulator fault, then sim_error
 protocol: dbfly  # or dense (OSR over every executed position)
 n_boot: 2000  # bootstrap resamples for the 95% intervals
 progress: true

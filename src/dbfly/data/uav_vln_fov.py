@@ -214,7 +214,8 @@ def _resolve(records: Sequence[SpawnRecord], anchors: np.ndarray, mark_pos: np.n
         return mark_pos.copy()
     idx, dist = nearest_anchor(anchors, mark_pos)
     rec = records[int(idx)]
-    extras.update(target_record_index=int(idx), target_match_distance=float(dist), target_asset=rec.asset)
+    extras.update(target_record_index=int(idx), target_match_distance=float(dist), target_asset=rec.asset,
+                  target_record=rec)  # the whole record: the AirSim backend spawns the asset from it
     return rec.object_position.copy()
 
 

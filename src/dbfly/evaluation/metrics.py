@@ -136,7 +136,9 @@ def split_metrics(records, protocol="dbfly", ne_cap=NE_CAP, ci=False, n_boot=200
     n = len(records)
     ends = dict.fromkeys(END_REASONS, 0)
     fallbacks: dict[str, int] = {}
-    steps = parse_failures = 0
+    sim_faults: dict[str, int] = {}  # simulator faults by kind, over every attempt (restarts included)
+    sim_events: dict[str, int] = {}
+    steps = parse_failures = restarts = 0
     for r in records:
         reason = r.get("end_reason")
         if reason not in ends:
@@ -149,6 +151,10 @@ def split_metrics(records, protocol="dbfly", ne_cap=NE_CAP, ci=False, n_boot=200
             raise ValueError(f"episode {r['id']!r}: fallbacks must be a dict, got {fb!r}")
         for k, c in fb.items():
             fallbacks[k] = fallbacks.get(k, 0) + int(c)
+        restarts += int(r.get("sim_restarts") or 0) + int(r.get("sim_preemptions") or 0)
+        for name, acc in (("sim_faults", sim_faults), ("sim_events", sim_events)):
+            for k, c in (r.get(name) or {}).items():
+                acc[k] = acc.get(k, 0) + int(c)
     kept = fd <= ne_cap  # NaN (no distance) is never <= cap: excluded and counted
     out = {
         "N": n,
@@ -166,6 +172,9 @@ def split_metrics(records, protocol="dbfly", ne_cap=NE_CAP, ci=False, n_boot=200
         "parse_failures": parse_failures,
         "parse_failure_rate": parse_failures / steps if steps else 0.0,
         "fallbacks": dict(sorted(fallbacks.items())),
+        "sim_restarts": restarts,
+        "sim_faults": dict(sorted(sim_faults.items())),
+        "sim_events": dict(sorted(sim_events.items())),
         "mean_steps": steps / n,
         "mean_path_length": float(np.mean([_num(r, "path_length") for r in records])),
     }

@@ -20,7 +20,11 @@ from ..deliberation.vocab import CORRIDOR_STATES
 from ..geometry import body_to_world, path_length
 from ..policy.base import StepInput
 from ..policy.decision import Decision
+from ..sim.base import SimulatorFault
 from .records import RecordWriter
+
+
+MAX_PREEMPTIONS = 50  # restarts forced by other episodes' scene reopens before sim_error (a guard, not a budget)
 
 
 @dataclass
@@ -33,6 +37,7 @@ class EvalSettings:
     num_shards: int = 1
     shard_index: int = 0
     rerun: str = "none"  # all | failures | none | first:N
+    sim_retries: int = 2  # restarts of an episode after a recoverable simulator fault, then sim_error
 
 
 @dataclass
@@ -54,6 +59,11 @@ class _Slot:
     end_reason: str | None = None
     collided: bool = False
     error: str | None = None
+    restarts: int = 0  # re-runs from the start after recoverable simulator faults (retries used)
+    preemptions: int = 0  # re-runs because another episode reopened this one's scene (no retry used)
+    sim_faults: Counter = field(default_factory=Counter)  # fault kind -> count, every attempt
+    sim_events: Counter = field(default_factory=Counter)  # counted flight events (e.g. release-loop stuck)
+    restarted: bool = False  # progress was discarded this step: the policy must forget the episode
 
 
 def shard(episodes: Sequence[Episode], num_shards: int, shard_index: int) -> list[tuple[int, Episode]]:
@@ -90,17 +100,53 @@ class RolloutEngine:
     # -------------------------------------------------------------- episode life
     def _start(self, index: int, ep: Episode) -> _Slot:
         slot = _Slot(index, ep, None, None)
-        slot.positions.append(np.asarray(ep.positions[0], float))
-        slot.orientations.append(np.asarray(ep.orientations[0], float))
+        self._clear_progress(slot)
         try:
             slot.sim = self.make_sim()
-            t0 = time.perf_counter()
-            slot.obs = slot.sim.reset(ep)
-            self.timing["observe"] += time.perf_counter() - t0
         except Exception as e:  # noqa: BLE001 - one episode's simulator fault must not end the run
-            slot.end_reason, slot.error = "sim_error", f"reset: {type(e).__name__}: {e}"
-        slot.best = slot.flown_min = float(np.linalg.norm(slot.positions[0] - ep.target_position))
+            slot.end_reason, slot.error = "sim_error", f"make_sim: {type(e).__name__}: {e}"
+            return slot
+        self._reset_sim(slot)
         return slot
+
+    def _clear_progress(self, slot: _Slot) -> None:
+        """The episode as at its start: what a restart after a simulator fault discards."""
+        ep = slot.episode
+        slot.positions = [np.asarray(ep.positions[0], float)]
+        slot.orientations = [np.asarray(ep.orientations[0], float)]
+        slot.decisions, slot.frames = [], []
+        slot.stalled, slot.parse_failures = 0, 0
+        slot.faults, slot.fallbacks = Counter(), Counter()
+        slot.end_reason, slot.collided, slot.error = None, False, None
+        slot.best = slot.flown_min = float(np.linalg.norm(slot.positions[0] - ep.target_position))
+
+    def _may_restart(self, slot: _Slot, e: Exception, where: str) -> bool:
+        """Count a simulator exception; True if the episode is to be re-run from its start."""
+        if isinstance(e, SimulatorFault):
+            slot.sim_faults[e.kind] += 1
+            if e.recoverable and e.preempted and slot.preemptions < MAX_PREEMPTIONS:
+                slot.preemptions += 1
+                return True
+            if e.recoverable and slot.restarts < self.s.sim_retries:
+                slot.restarts += 1
+                return True
+        else:
+            slot.sim_faults[f"{where}:{type(e).__name__}"] += 1
+        slot.end_reason, slot.error = "sim_error", f"{where}: {type(e).__name__}: {e}"
+        return False
+
+    def _reset_sim(self, slot: _Slot) -> bool:
+        """sim.reset, re-tried on recoverable faults (the simulator reconnects / reopens inside)."""
+        while True:
+            t0 = time.perf_counter()
+            try:
+                slot.obs = slot.sim.reset(slot.episode)
+                return True
+            except Exception as e:  # noqa: BLE001 - one episode's simulator fault must not end the run
+                if not self._may_restart(slot, e, "reset"):
+                    return False
+            finally:
+                self.timing["observe"] += time.perf_counter() - t0
 
     def _corridor(self, slot: _Slot) -> str:
         ep = slot.episode
@@ -123,10 +169,13 @@ class RolloutEngine:
         try:
             flight = slot.sim.fly(wps)
         except Exception as e:  # noqa: BLE001
-            slot.end_reason, slot.error = "sim_error", f"fly: {type(e).__name__}: {e}"
-            return
-        finally:
             self.timing["flight+observe"] += time.perf_counter() - t0
+            if self._may_restart(slot, e, "fly"):
+                self._clear_progress(slot)
+                slot.restarted = self._reset_sim(slot)
+            return
+        self.timing["flight+observe"] += time.perf_counter() - t0
+        slot.sim_events.update(getattr(flight, "events", None) or {})
         slot.obs = flight.observation
         p = np.asarray(flight.observation.pose.position, float)
         slot.positions.append(p)
@@ -166,6 +215,8 @@ class RolloutEngine:
             "steps": len(slot.decisions), "end_reason": slot.end_reason, "error": slot.error,
             "parse_failures": slot.parse_failures, "fallbacks": dict(slot.fallbacks),
             "policy_faults": dict(slot.faults), "collision": slot.collided,
+            "sim_restarts": slot.restarts, "sim_preemptions": slot.preemptions,
+            "sim_faults": dict(slot.sim_faults), "sim_events": dict(slot.sim_events),
             "positions": pos, "orientations": np.array(slot.orientations),
             "target": np.asarray(ep.target_position, float), "decisions": slot.decisions,
         }
@@ -221,6 +272,11 @@ class RolloutEngine:
                     s.faults[bad] += 1
                 self._step(s, d, c)
             self.steps_done += len(active)
+            restarted = [s for s in active if s.restarted and not s.end_reason]
+            for s in restarted:
+                s.restarted = False
+            if restarted:  # re-run from the start: the policy forgets what it saw of these episodes
+                self.policy.reset([s.episode for s in restarted])
             for s in [s for s in active if s.end_reason]:
                 finish(s)
             active = [s for s in active if not s.end_reason]

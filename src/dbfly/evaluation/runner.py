@@ -53,27 +53,34 @@ def evaluate(policy, make_sim: Callable[[], object], data_root: str | Path, spli
     engine = RolloutEngine(policy, make_sim, settings, thresholds, recorder)
     load_skipped: Counter = Counter()
     repaired = 0
-    for split in splits:
-        eps = load_episodes(data_root, split, skip_invalid=skip_invalid, meta_dir=meta_dir)
-        load_skipped.update(eps.report.skipped)
-        if only_ids and split in only_ids:
-            eps = [e for e in eps if e.id in only_ids[split]]
-        todo = shard(eps, settings.num_shards, settings.shard_index)
-        with RecordWriter(records_path(run_dir, split, settings.num_shards, settings.shard_index)) as writer:
-            repaired += writer.repaired_tail
-            n_done = sum(1 for _, e in todo if e.id in writer.done)
-            bar = None
-            if progress:
-                from tqdm import tqdm
+    close_problems: list = []
+    try:
+        for split in splits:
+            eps = load_episodes(data_root, split, skip_invalid=skip_invalid, meta_dir=meta_dir)
+            load_skipped.update(eps.report.skipped)
+            if only_ids and split in only_ids:
+                eps = [e for e in eps if e.id in only_ids[split]]
+            todo = shard(eps, settings.num_shards, settings.shard_index)
+            with RecordWriter(records_path(run_dir, split, settings.num_shards, settings.shard_index)) as writer:
+                repaired += writer.repaired_tail
+                n_done = sum(1 for _, e in todo if e.id in writer.done)
+                bar = None
+                if progress:
+                    from tqdm import tqdm
 
-                bar = tqdm(total=len(todo), initial=n_done, desc=f"{policy.name} {split}", unit="ep")
-            engine.run(todo, writer, bar)
-            if bar is not None:
-                bar.close()
+                    bar = tqdm(total=len(todo), initial=n_done, desc=f"{policy.name} {split}", unit="ep")
+                engine.run(todo, writer, bar)
+                if bar is not None:
+                    bar.close()
+    finally:
+        if hasattr(make_sim, "close"):  # e.g. the AirSim pool closes the scenes its scene server opened
+            close_problems = list(make_sim.close() or [])
     metrics = metrics_from_run(run_dir, protocol, n_boot, seed)
     for v in metrics.values():
         v["load_skipped"] = dict(load_skipped)
         v["records_tail_repaired"] = repaired
+        if close_problems:
+            v["sim_close_problems"] = close_problems
     write_metrics(run_dir, metrics)
     return metrics
 
