@@ -7,8 +7,8 @@ defaults:
   - deliberation: paper
   - variant: full
   - stop: null  # stop=threshold|detector|detector_3dg replaces the policy's stop flag
-  - sim: procedural
   - eval: default
+  - sim: procedural  # after eval: sim=airsim sets eval.batch_size to its instances
   - _self_
 
 seed: 42

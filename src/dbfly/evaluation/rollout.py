@@ -141,6 +141,7 @@ class RolloutEngine:
             t0 = time.perf_counter()
             try:
                 slot.obs = slot.sim.reset(slot.episode)
+                slot.sim_events.update(slot.obs.extras.get("sim_events") or {})  # e.g. reconnects, scene reopens
                 return True
             except Exception as e:  # noqa: BLE001 - one episode's simulator fault must not end the run
                 if not self._may_restart(slot, e, "reset"):
