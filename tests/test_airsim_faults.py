@@ -2,6 +2,7 @@
 reopen, then the episode re-run from its start) or recorded as sim_error with the run going on;
 a killed run resumes; dbfly-eval sim=airsim end to end."""
 import json
+from collections import Counter
 import subprocess
 import sys
 
@@ -194,3 +195,48 @@ def test_cli_eval_sim_airsim_on_uav_vln_fov(tmp_path):
     assert [x["sim_restarts"] for x in recs] == [1, 0]
     cfg = json.loads((tmp_path / "run" / "config.json").read_text())
     assert cfg["sim"]["protocol"] == "dbfly" and cfg["sim"]["front_camera"] == "FrontCameraRecord"
+
+
+class FlakySim:
+    """The procedural simulator with a recoverable fault in one episode's first attempt (3rd flight)."""
+
+    attempts: Counter = None
+
+    def __init__(self, victim):
+        from dbfly.sim.procedural import ProceduralSimulator
+
+        self.inner, self.victim, self.flights = ProceduralSimulator(image_size=32), victim, 0
+
+    def reset(self, ep):
+        FlakySim.attempts[ep.id] += 1
+        self.ep, self.flights = ep, 0
+        return self.inner.reset(ep)
+
+    def fly(self, wps):
+        self.flights += 1
+        if self.ep.id == self.victim and FlakySim.attempts[self.ep.id] == 1 and self.flights == 3:
+            from dbfly.sim.base import SimulatorFault
+
+            raise SimulatorFault("injected", "rpc_timeout")
+        return self.inner.fly(wps)
+
+    def close(self):
+        self.inner.close()
+
+
+def test_restart_keeps_batch_size_determinism(tiny_bench, tmp_path):
+    from dbfly.policy.baselines import RandomPolicy
+
+    eps = load_episodes(tiny_bench, "test")
+    out = {}
+    for bs in (1, 4):
+        FlakySim.attempts = Counter()
+        engine = RolloutEngine(RandomPolicy(seed=5), lambda: FlakySim(eps[1].id),
+                               EvalSettings(batch_size=bs, rerun="none"))
+        with RecordWriter(tmp_path / f"b{bs}.jsonl") as w:
+            out[bs] = {r["id"]: r for r in engine.run(shard(eps, 1, 0), w)}
+        assert FlakySim.attempts[eps[1].id] == 2 and out[bs][eps[1].id]["sim_restarts"] == 1
+    for i, r in out[1].items():
+        r4 = out[4][i]
+        assert r["end_reason"] == r4["end_reason"] and r["steps"] == r4["steps"]
+        np.testing.assert_array_equal(r["positions"], r4["positions"])
