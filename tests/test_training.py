@@ -14,7 +14,7 @@ from dbfly.evaluation.rollout import EvalSettings, RolloutEngine
 from dbfly.evaluation.records import RecordWriter
 from dbfly.model.datamodule import DBFlyDataModule, sample_messages
 from dbfly.model.loading import load_model_and_processor
-from dbfly.model.module import DBFlyModule, NonFiniteLossError, apply_finetuning, warmup_cosine
+from dbfly.model.module import DBFlyModule, NonFiniteLossError, answer_window, apply_finetuning, warmup_cosine
 from dbfly.model.tiny import ensure_tiny_model
 from dbfly.policy.base import StepInput
 from dbfly.policy.vlm import VLMPolicy
@@ -73,6 +73,30 @@ def test_each_variant_trains_and_loss_goes_down(tiny_bench, tiny_dir, variant):
         assert (f'"{f}"' in text) == get_variant(variant).has(f)
     losses = overfit(DBFlyModule(model, proc, get_variant(variant)), batch, 12)
     assert losses[-1] < 0.7 * losses[0], losses
+
+
+def test_answer_window_by_hand():
+    ig = -100
+    labels = torch.tensor([[ig, ig, ig, 5, 6, ig], [ig, ig, ig, ig, 7, 8]])
+    # first supervised token at index 3 -> its predictor is position 2 -> positions 2..5 = 4
+    assert answer_window(labels) == 4
+    with pytest.raises(ValueError, match="without supervised tokens"):
+        answer_window(torch.full((2, 4), ig))
+
+
+def test_answer_window_loss_equals_the_full_sequence_loss(tiny_bench, tiny_dir):
+    """The training loss computes logits only on the answer window; it must equal HF's own
+    shifted cross-entropy over the whole sequence (the prompt masked), and so must its gradient."""
+    model, proc = fresh(tiny_dir)
+    batch = next(iter(datamodule(tiny_bench, "full", proc).train_dataloader()))
+    module = DBFlyModule(model, proc, get_variant("full"))
+    full = model(**batch).loss
+    g_full = torch.autograd.grad(full, [p for p in model.parameters() if p.requires_grad][-1])[0]
+    windowed = module.answer_loss(batch)
+    g_win = torch.autograd.grad(windowed, [p for p in model.parameters() if p.requires_grad][-1])[0]
+    assert answer_window(batch["labels"]) < batch["labels"].shape[1] / 2  # the prompt dominates the sequence
+    assert windowed.item() == pytest.approx(full.item(), rel=1e-5)
+    assert torch.allclose(g_win, g_full, rtol=1e-4, atol=1e-7)
 
 
 def test_lora_adapts_only_language_projections(tiny_dir):

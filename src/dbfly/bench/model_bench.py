@@ -30,7 +30,7 @@ def bench_model(steps: int = 30, batch_size: int = 8, decisions: int = 16, model
     from ..data.uav_vln_fov import load_episodes, set_scene_renderer
     from ..model.datamodule import DBFlyDataModule
     from ..model.loading import load_model_and_processor
-    from ..model.module import apply_finetuning
+    from ..model.module import DBFlyModule, apply_finetuning
     from ..model.tiny import ensure_tiny_model
     from ..policy.base import StepInput
     from ..policy.vlm import VLMPolicy
@@ -49,22 +49,33 @@ def bench_model(steps: int = 30, batch_size: int = 8, decisions: int = 16, model
                              batch_size=batch_size, val_fraction=0.0, max_train_samples=steps * batch_size)
         dm.setup("fit")
         batches = list(dm.train_dataloader())  # encoded and rendered up front: measure the model alone
+        module = DBFlyModule(model, proc, get_variant("full"))
         opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
         model.train()
+        # the two losses alternate over the same batches so machine load hits both alike
+        losses = {"answer_window": module.answer_loss, "full_logits": lambda b: model(**b).loss}
+        secs = {k: 0.0 for k in losses}
         tokens = sup = 0
-        t0 = time.perf_counter()
-        for b in batches:
-            loss = model(**b).loss
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            tokens += int(b["attention_mask"].sum())
-            sup += int((b["labels"] != -100).sum())
-        dt = time.perf_counter() - t0
-        n = sum(len(b["input_ids"]) for b in batches)
+        for rnd in range(2):
+            for b in batches:
+                for name, fn in losses.items():
+                    t0 = time.perf_counter()
+                    loss = fn(b)
+                    opt.zero_grad()
+                    loss.backward()
+                    opt.step()
+                    secs[name] += time.perf_counter() - t0
+                if rnd == 0:
+                    tokens += int(b["attention_mask"].sum())
+                    sup += int((b["labels"] != -100).sum())
+        n = 2 * sum(len(b["input_ids"]) for b in batches)
+        tokens, sup = 2 * tokens, 2 * sup
+        dt = secs["answer_window"]
         out["training"] = {"samples_per_s": n / dt, "tokens_per_s": tokens / dt, "supervised_tokens_per_s": sup / dt,
                            "batch_size": batch_size, "steps": len(batches), "peak_rss_mb": _peak_rss_mb(),
-                           "tokens_per_sample": tokens / n, "supervised_tokens_per_sample": sup / n}
+                           "tokens_per_sample": tokens / n, "supervised_tokens_per_sample": sup / n,
+                           "full_logits_samples_per_s": n / secs["full_logits"],
+                           "answer_window_speedup": secs["full_logits"] / dt}
         # decisions on the test split's start views; the briefly trained model of this benchmark
         model.eval()
         eps = load_episodes(root, "test")

@@ -38,6 +38,15 @@ def apply_finetuning(model, finetune: str, lora: dict | None = None):
     return get_peft_model(model, cfg)
 
 
+def answer_window(labels: torch.Tensor) -> int:
+    """Number of final positions whose logits the loss needs: every supervised token and the
+    position before the first one (its predictor)."""
+    supervised = (labels[:, 1:] != -100).any(0).nonzero()
+    if len(supervised) == 0:
+        raise ValueError("a batch without supervised tokens (every label is -100)")
+    return int(labels.shape[1] - supervised[0, 0])
+
+
 def warmup_cosine(step: int, total: int, warmup: int) -> float:
     """LR multiplier: linear warmup then cosine decay to 0 (LLaMA-Factory's default schedule)."""
     if step < warmup:
@@ -68,8 +77,7 @@ class DBFlyModule(L.LightningModule):
         return self.model(**batch)
 
     def training_step(self, batch, batch_idx):
-        out = self.model(**batch)
-        loss = out.loss
+        loss = self.answer_loss(batch)
         if not torch.isfinite(loss):
             raise NonFiniteLossError(f"loss is {loss.item()} at global step {self.global_step} (batch {batch_idx}); "
                                      "training stopped")
@@ -77,6 +85,17 @@ class DBFlyModule(L.LightningModule):
         self.log("train/loss", loss, prog_bar=True, batch_size=batch["input_ids"].shape[0])
         self.log("train/supervised_tokens", float(n_tok), reduce_fx="sum", batch_size=batch["input_ids"].shape[0])
         return loss
+
+    def answer_loss(self, batch) -> torch.Tensor:
+        """Eq. 13 over the supervised tokens, with the LM head applied only to the answer window
+        (the prompt's ~80% of positions carry no loss, so their logits are never computed)."""
+        labels = batch["labels"]
+        k = answer_window(labels)
+        inputs = {n: v for n, v in batch.items() if n != "labels"}
+        logits = self.model(**inputs, logits_to_keep=k).logits
+        # logits at window position j predict the token at j+1 (teacher forcing)
+        return torch.nn.functional.cross_entropy(logits[:, :-1].flatten(0, 1).float(),
+                                                 labels[:, labels.shape[1] - k + 1:].flatten(), ignore_index=-100)
 
     def validation_step(self, batch, batch_idx):
         out = self.model(**batch)
