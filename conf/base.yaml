@@ -38,3 +38,13 @@ hydra:
 bench:
   suites: [labelling, render, generate, rollout, model]
   model_dir: null  # model suite: a trained model directory (e.g. RUN/model); null: the tiny model, briefly trained
+  gpu:  # gpu suite (not in the default list): Qwen3-VL-8B architecture, random weights, LoRA step + batched decision
+    device: cuda
+    dtype: bfloat16
+    image_size: 448  # 196 visual tokens per image
+    prompt_tokens: 360  # our full-variant prompt's text tokens under the Qwen tokenizer (about)
+    answer_tokens: 160  # a four-decimal answer with digits as single tokens (about)
+    decision_batch: 8
+    activation_checkpointing: false
+    text: {}  # overrides of the text config (e.g. a smaller model for a CPU check)
+    vision: {}

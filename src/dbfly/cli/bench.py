@@ -2,6 +2,7 @@
 
     dbfly-bench                       # every suite
     dbfly-bench bench.suites=[labelling,render]
+    dbfly-bench bench.suites=[gpu]        # on a GPU node: Qwen3-VL-8B architecture, random weights, bf16
 """
 from __future__ import annotations
 
@@ -12,11 +13,13 @@ from omegaconf import DictConfig
 
 from .common import run_dir, run_hydra, write_json
 
-SUITES = ("labelling", "render", "generate", "rollout", "model")
+SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu")
 
 
 def task(cfg: DictConfig):
-    from ..bench import data_bench, model_bench, rollout_bench
+    from omegaconf import OmegaConf
+
+    from ..bench import data_bench, gpu_bench, model_bench, rollout_bench
 
     suites = list(cfg.bench.suites)
     bad = [s for s in suites if s not in SUITES]
@@ -27,7 +30,8 @@ def task(cfg: DictConfig):
         print(f"running {s} ...", flush=True)
         results[s] = {"labelling": data_bench.bench_labelling, "render": data_bench.bench_render,
                       "generate": data_bench.bench_generate, "rollout": rollout_bench.bench_rollout,
-                      "model": lambda: model_bench.bench_model(model_dir=cfg.bench.model_dir)}[s]()
+                      "model": lambda: model_bench.bench_model(model_dir=cfg.bench.model_dir),
+                      "gpu": lambda: gpu_bench.bench_gpu(**OmegaConf.to_container(cfg.bench.gpu, resolve=True))}[s]()
         print(json.dumps(results[s], indent=2), flush=True)
     path = write_json(run_dir() / "bench.json", results)
     print(f"results written to {path}")

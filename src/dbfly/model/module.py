@@ -47,6 +47,17 @@ def answer_window(labels: torch.Tensor) -> int:
     return int(labels.shape[1] - supervised[0, 0])
 
 
+def answer_loss(model, batch: dict) -> torch.Tensor:
+    """Eq. 13 over the supervised tokens, with the LM head applied only to the answer window
+    (the prompt's ~80% of positions carry no loss, so their logits are never computed)."""
+    labels = batch["labels"]
+    k = answer_window(labels)
+    logits = model(**{n: v for n, v in batch.items() if n != "labels"}, logits_to_keep=k).logits
+    # logits at window position j predict the token at j+1 (teacher forcing)
+    return torch.nn.functional.cross_entropy(logits[:, :-1].flatten(0, 1).float(),
+                                             labels[:, labels.shape[1] - k + 1:].flatten(), ignore_index=-100)
+
+
 def warmup_cosine(step: int, total: int, warmup: int) -> float:
     """LR multiplier: linear warmup then cosine decay to 0 (LLaMA-Factory's default schedule)."""
     if step < warmup:
@@ -87,15 +98,7 @@ class DBFlyModule(L.LightningModule):
         return loss
 
     def answer_loss(self, batch) -> torch.Tensor:
-        """Eq. 13 over the supervised tokens, with the LM head applied only to the answer window
-        (the prompt's ~80% of positions carry no loss, so their logits are never computed)."""
-        labels = batch["labels"]
-        k = answer_window(labels)
-        inputs = {n: v for n, v in batch.items() if n != "labels"}
-        logits = self.model(**inputs, logits_to_keep=k).logits
-        # logits at window position j predict the token at j+1 (teacher forcing)
-        return torch.nn.functional.cross_entropy(logits[:, :-1].flatten(0, 1).float(),
-                                                 labels[:, labels.shape[1] - k + 1:].flatten(), ignore_index=-100)
+        return answer_loss(self.model, batch)
 
     def validation_step(self, batch, batch_idx):
         out = self.model(**batch)
