@@ -177,3 +177,23 @@ def test_missing_spawn_record_is_named(tmp_path):
         with pytest.raises(SimulatorError, match="no spawn-area record"):
             sim.reset(ep)
         sim.close()
+
+
+def test_dbfly_data_stats_labels_a_uav_vln_fov_training_split(tmp_path):
+    """`dbfly-data stats data=uav_vln_fov` on a train split in the released layout: every frame
+    but the last is a sample; flying straight at the target's altitude, it is always in front."""
+    import json
+    import subprocess
+    import sys
+
+    root = tmp_path / "dataset"
+    eps = write_dataset(root, scenes=("CityA", "CityB"), per_scene=2, split="train", length=30)
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.data", "stats", "data=uav_vln_fov", f"data.root={root}",
+                        "data.split=train", f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-3000:]
+    train = json.loads((tmp_path / "run" / "label_stats.json").read_text())["train"]
+    assert train["episodes"] == 4 and train["samples"] == 4 * 30  # 31 poses each -> 30 labelled steps
+    kept = train["kept"]
+    assert kept == train["samples"] - sum(train["excluded"].values())
+    assert train["labels_kept"]["target_direction"]["front"] == kept
+    assert sum(train["labels_kept"]["action"].values()) == kept
