@@ -240,3 +240,29 @@ def test_restart_keeps_batch_size_determinism(tiny_bench, tmp_path):
         r4 = out[4][i]
         assert r["end_reason"] == r4["end_reason"] and r["steps"] == r4["steps"]
         np.testing.assert_array_equal(r["positions"], r4["positions"])
+
+
+def test_cli_eval_vlm_checkpoint_with_release_deliberation_on_airsim(tmp_path):
+    """The issue's real-data command, with a tiny merged-style checkpoint for the released one:
+    data=uav_vln_fov sim=airsim policy=vlm model.path=<dir> deliberation=release. The cameras
+    deliver 96x96 views; the policy resizes them to the model's 64x64 input."""
+    from dbfly.model.tiny import ensure_tiny_model
+
+    model_dir = ensure_tiny_model(tmp_path / "cache", seed=0, image_size=64)
+    write_dataset(tmp_path / "data")
+    with fake_process(image_size=(96, 96)) as (_, port, ctl):
+        r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "data=uav_vln_fov", f"data.root={tmp_path / 'data'}",
+                            "data.split=test", "sim=airsim", f"sim.endpoints=[127.0.0.1:{port}]", "sim.image_size=[96,96]",
+                            "policy=vlm", f"model.path={model_dir}", "deliberation=release", "policy.decoding=constrained",
+                            "eval.max_steps=2", "eval.progress=false", "eval.rerun=none", "eval.n_boot=10",
+                            f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True)
+        images = ctl.calls("simGetImages")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    recs = [json.loads(x) for x in (tmp_path / "run" / "records" / "test.jsonl").read_text().splitlines()]
+    assert len(recs) == 2 and all(1 <= x["steps"] <= 2 and x["error"] is None for x in recs)
+    # constrained decoding: every answer of the random-weight model parses
+    assert sum(x["parse_failures"] for x in recs) == 0
+    # one front+down request at reset and after each flight of each episode
+    assert len(images) == sum(x["steps"] + 1 for x in recs)
+    cfg = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert cfg["deliberation"]["preset"] == "release" and cfg["policy"]["name"] == "vlm"
