@@ -186,6 +186,33 @@ def test_answer_tokens_are_compact(processor, variant):
         assert tok.decode(ids) == ans
 
 
+def test_phrase_tokenizer_shortens_prompts_and_keeps_fields_and_numbers_whole(processor):
+    """The default phrase pre-tokenizer: fixed prompt text merges across words, but every quoted
+    field name / enum value and every number is a pre-token of its own (never merged with its
+    neighbours), and decoding is exact. The word-level (Qwen regex) tokenizer is the reference."""
+    from dbfly.model.tiny import build_tokenizer
+
+    tok = processor.tokenizer
+    words = build_tokenizer(tiny_settings(pretokenize="words"))
+    rng = np.random.default_rng(9)
+    for v, factor in (("full", 4), ("wo_cv", 1.5), ("wo_smdc", 2)):
+        texts = (system_prompt(v), user_prompt(INSTRUCTIONS[1], "front_right", "corridor_left_deviation", v))
+        n_phrase = sum(len(tok(t)["input_ids"]) for t in texts)
+        n_words = sum(len(words(t)["input_ids"]) for t in texts)
+        assert n_phrase * factor < n_words, (v, n_phrase, n_words)
+        assert all(tok.decode(tok(t)["input_ids"]) == t for t in texts)
+    ans = _answer(rng)
+    pieces = tok.convert_ids_to_tokens(tok(ans, add_special_tokens=False)["input_ids"])
+    text_pieces = [tok.convert_tokens_to_string([p]) for p in pieces]
+    for quoted in ('"target_direction"', '"front_left"', '"lateral_realign_left"', '"forward_left"', '"no"'):
+        assert quoted in text_pieces  # one token each
+    # a token never spans a quote boundary or a digit and a letter/structure character at once
+    for t in text_pieces:
+        assert not (any(c.isdigit() for c in t) and any(c in '"[]{}:' or c.isalpha() for c in t)), t
+    with pytest.raises(ValueError, match="pretokenize"):
+        tiny_settings(pretokenize="bytes")
+
+
 # ----------------------------------------------------------------------------- labels
 
 

@@ -26,58 +26,99 @@ def _bench_root(tmp: str) -> Path:
     return root
 
 
-def bench_model(steps: int = 30, batch_size: int = 8, decisions: int = 16, model_dir: str | None = None) -> dict:
-    from ..data.uav_vln_fov import load_episodes, set_scene_renderer
+def _setup(path, root, batch_size: int, n: int):
     from ..model.datamodule import DBFlyDataModule
     from ..model.loading import load_model_and_processor
-    from ..model.module import DBFlyModule, apply_finetuning
+    from ..model.module import apply_finetuning
+    from ..variants import get_variant
+
+    model, proc = load_model_and_processor(path)
+    model = apply_finetuning(model, "full")
+    dm = DBFlyDataModule(str(root), get_variant("full"), proc, proc.tokenizer.pad_token_id, 64,
+                         batch_size=batch_size, val_fraction=0.0, max_train_samples=n)
+    dm.setup("fit")
+    batches = list(dm.train_dataloader())  # encoded and rendered up front: measure the model alone
+    return model, proc, batches
+
+
+def _decisions(model, proc, eps, items, decisions: int) -> dict:
+    from ..policy.vlm import VLMPolicy
+
+    out = {}
+    for decoding in ("free", "constrained"):
+        for bs in (1, 8):
+            pol = VLMPolicy(model, proc, "full", image_size=64, decoding=decoding, max_new_tokens=256)
+            pol.reset(eps)
+            t0 = time.perf_counter()
+            parsed = []
+            for i in range(0, len(items), bs):
+                parsed += [d.parse_ok for d in pol.act(items[i:i + bs])]
+            dt = time.perf_counter() - t0
+            s = pol.stats
+            out[f"{decoding}_b{bs}"] = {
+                "latency_s_per_decision": dt / len(items), "generated_tokens_per_decision": s["generated_tokens"] / len(items),
+                "model_choice_tokens_per_decision": (s["choice_tokens"] / len(items)) if decoding == "constrained" else
+                s["generated_tokens"] / len(items),
+                "parse_failures": int(len(parsed) - sum(parsed)), "decisions": len(items)}
+    free, con = out["free_b8"], out["constrained_b8"]
+    out["constrained_vs_free"] = {
+        "model_choice_tokens_ratio": con["model_choice_tokens_per_decision"] / max(free["generated_tokens_per_decision"], 1e-9),
+        "emitted_tokens_ratio": con["generated_tokens_per_decision"] / max(free["generated_tokens_per_decision"], 1e-9),
+        "target_ratio": 0.6}
+    return out
+
+
+def bench_model(steps: int = 30, batch_size: int = 8, decisions: int = 16, model_dir: str | None = None) -> dict:
+    """Training: the default tiny model (phrase tokenizer, answer-window loss) against the same
+    model with full-sequence logits and against the word-level tokenizer, alternating batch by
+    batch so machine load hits all alike. Decisions: free vs constrained, batch 1 vs 8, both
+    tokenizers."""
+    from ..data.uav_vln_fov import load_episodes, set_scene_renderer
+    from ..model.module import answer_loss
     from ..model.tiny import ensure_tiny_model
     from ..policy.base import StepInput
-    from ..policy.vlm import VLMPolicy
     from ..sim.procedural import ProceduralSimulator
     from ..sim.scene_io import scene_renderer
-    from ..variants import get_variant
 
     set_scene_renderer(scene_renderer(128))
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         root = _bench_root(tmp)
-        path = model_dir or ensure_tiny_model(Path(tmp) / "cache", seed=0, image_size=64)
-        model, proc = load_model_and_processor(path)
-        model = apply_finetuning(model, "full")
-        dm = DBFlyDataModule(str(root), get_variant("full"), proc, proc.tokenizer.pad_token_id, 64,
-                             batch_size=batch_size, val_fraction=0.0, max_train_samples=steps * batch_size)
-        dm.setup("fit")
-        batches = list(dm.train_dataloader())  # encoded and rendered up front: measure the model alone
-        module = DBFlyModule(model, proc, get_variant("full"))
-        opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
-        model.train()
-        # the two losses alternate over the same batches so machine load hits both alike
-        losses = {"answer_window": module.answer_loss, "full_logits": lambda b: model(**b).loss}
-        secs = {k: 0.0 for k in losses}
-        tokens = sup = 0
-        for rnd in range(2):
-            for b in batches:
-                for name, fn in losses.items():
+        cache = Path(tmp) / "cache"
+        paths = {"default": model_dir or ensure_tiny_model(cache, seed=0, image_size=64)}
+        if model_dir is None:
+            paths["words"] = ensure_tiny_model(cache, seed=0, image_size=64, pretokenize="words")
+        setups = {k: _setup(p, root, batch_size, steps * batch_size) for k, p in paths.items()}
+        runs = {"default": ("default", answer_loss), "full_logits": ("default", lambda m, b: m(**b).loss)}
+        if "words" in setups:
+            runs["words_tokenizer"] = ("words", answer_loss)
+        opts = {k: torch.optim.AdamW(setups[k][0].parameters(), lr=1e-3) for k in setups}
+        for m, _, _ in setups.values():
+            m.train()
+        secs = {k: 0.0 for k in runs}
+        for _ in range(2):
+            for i in range(steps):
+                for name, (which, loss_fn) in runs.items():
+                    model, _, batches = setups[which]
                     t0 = time.perf_counter()
-                    loss = fn(b)
-                    opt.zero_grad()
+                    loss = loss_fn(model, batches[i])
+                    opts[which].zero_grad()
                     loss.backward()
-                    opt.step()
+                    opts[which].step()
                     secs[name] += time.perf_counter() - t0
-                if rnd == 0:
-                    tokens += int(b["attention_mask"].sum())
-                    sup += int((b["labels"] != -100).sum())
-        n = 2 * sum(len(b["input_ids"]) for b in batches)
-        tokens, sup = 2 * tokens, 2 * sup
-        dt = secs["answer_window"]
-        out["training"] = {"samples_per_s": n / dt, "tokens_per_s": tokens / dt, "supervised_tokens_per_s": sup / dt,
-                           "batch_size": batch_size, "steps": len(batches), "peak_rss_mb": _peak_rss_mb(),
-                           "tokens_per_sample": tokens / n, "supervised_tokens_per_sample": sup / n,
-                           "full_logits_samples_per_s": n / secs["full_logits"],
-                           "answer_window_speedup": secs["full_logits"] / dt}
-        # decisions on the test split's start views; the briefly trained model of this benchmark
-        model.eval()
+        out["training"] = {"batch_size": batch_size, "steps": 2 * steps, "peak_rss_mb": _peak_rss_mb()}
+        for name, (which, _) in runs.items():
+            batches = setups[which][2]
+            n = 2 * sum(len(b["input_ids"]) for b in batches)
+            tokens = 2 * sum(int(b["attention_mask"].sum()) for b in batches)
+            sup = 2 * sum(int((b["labels"] != -100).sum()) for b in batches)
+            out["training"][name] = {"samples_per_s": n / secs[name], "tokens_per_s": tokens / secs[name],
+                                     "tokens_per_sample": tokens / n, "supervised_tokens_per_sample": sup / n}
+        base = out["training"]["default"]["samples_per_s"]
+        out["training"]["speedup_answer_window"] = base / out["training"]["full_logits"]["samples_per_s"]
+        if "words_tokenizer" in runs:
+            out["training"]["speedup_phrase_tokenizer"] = base / out["training"]["words_tokenizer"]["samples_per_s"]
+        # decisions on the test split's start views; the briefly trained models of this benchmark
         eps = load_episodes(root, "test")
         items = []
         for ep in eps:
@@ -85,24 +126,7 @@ def bench_model(steps: int = 30, batch_size: int = 8, decisions: int = 16, model
             items.append(StepInput(ep, sim.reset(ep), "corridor_centered", 0))
         items = (items * (decisions // len(items) + 1))[:decisions]
         out["decoding"] = {}
-        for decoding in ("free", "constrained"):
-            for bs in (1, 8):
-                pol = VLMPolicy(model, proc, "full", image_size=64, decoding=decoding, max_new_tokens=256)
-                pol.reset(eps)
-                t0 = time.perf_counter()
-                parsed = []
-                for i in range(0, len(items), bs):
-                    parsed += [d.parse_ok for d in pol.act(items[i:i + bs])]
-                dt = time.perf_counter() - t0
-                s = pol.stats
-                out["decoding"][f"{decoding}_b{bs}"] = {
-                    "latency_s_per_decision": dt / len(items), "generated_tokens_per_decision": s["generated_tokens"] / len(items),
-                    "model_choice_tokens_per_decision": (s["choice_tokens"] / len(items)) if decoding == "constrained" else
-                    s["generated_tokens"] / len(items),
-                    "parse_failures": int(len(parsed) - sum(parsed)), "decisions": len(items)}
-        free, con = out["decoding"]["free_b8"], out["decoding"]["constrained_b8"]
-        out["constrained_vs_free"] = {
-            "model_choice_tokens_ratio": con["model_choice_tokens_per_decision"] / max(free["generated_tokens_per_decision"], 1e-9),
-            "emitted_tokens_ratio": con["generated_tokens_per_decision"] / max(free["generated_tokens_per_decision"], 1e-9),
-            "target_ratio": 0.6}
+        for k, (model, proc, _) in setups.items():
+            model.eval()
+            out["decoding"][k] = _decisions(model, proc, eps, items, decisions)
     return out

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 __all__ = [
-    "TINY_DEFAULTS", "QWEN_SPECIAL_TOKENS", "CHAT_TEMPLATE", "PRETOKENIZE_REGEX", "STAMP_FILE",
+    "TINY_DEFAULTS", "QWEN_SPECIAL_TOKENS", "CHAT_TEMPLATE", "PRETOKENIZE_REGEX", "PHRASE_REGEX", "STAMP_FILE",
     "tiny_settings", "tiny_hash", "build_corpus", "build_tokenizer", "build_processor",
     "build_config", "build_tiny_model", "ensure_tiny_model", "read_stamp",
 ]
@@ -59,6 +59,7 @@ TINY_DEFAULTS: dict[str, Any] = {
     # tokenizer: total size including the 14 special tokens
     "vocab_size": 2048,
     "corpus_answers": 3000,
+    "pretokenize": "phrases",  # phrases: merges may span words (short fixed prompts) | words: Qwen's regex
     # text model
     "hidden_size": 64,
     "num_hidden_layers": 2,
@@ -87,6 +88,12 @@ PRETOKENIZE_REGEX = (
     r"""| ?(?:[^\s\p{L}\p{N}\-]|-(?!\p{N}))+[\r\n]*"""
     r"""|\s*[\r\n]+|\s+(?!\S)|\s+"""
 )
+
+# "phrases": only quoted identifiers and numbers are kept whole; the text between may merge
+# across words, so the fixed prompt text (340 tokens word by word) trains into ~40 tokens and a
+# CPU training step costs far less. Field names, enum values and numbers stay units of their own.
+PHRASE_REGEX = r'"[A-Za-z_]+"| ?-?\p{N}+(?:\.\p{N}+)?'
+PRETOKENIZERS = {"words": PRETOKENIZE_REGEX, "phrases": PHRASE_REGEX}
 
 # The Qwen3-VL instruct template without the tool branches: system text (string or list
 # of text parts), user/assistant content as a string or a list of image/video/text parts,
@@ -169,6 +176,8 @@ def tiny_settings(seed: int = 0, image_size: int = 64, **size_overrides) -> dict
                          f"at most num_hidden_layers={s['num_hidden_layers']} of them")
     if int(round(s["num_position_embeddings"] ** 0.5)) ** 2 != s["num_position_embeddings"]:
         raise ValueError("num_position_embeddings must be a square")
+    if s["pretokenize"] not in PRETOKENIZERS:
+        raise ValueError(f"pretokenize must be one of {sorted(PRETOKENIZERS)}, got {s['pretokenize']!r}")
     if s["vocab_size"] < 256 + len(QWEN_SPECIAL_TOKENS) + 64:
         raise ValueError(f"vocab_size {s['vocab_size']} too small")
     return s
@@ -256,7 +265,7 @@ def build_tokenizer(settings: dict, corpus: "list[str] | None" = None):
     tok = Tokenizer(models.BPE(unk_token=None, fuse_unk=False, byte_fallback=False))
     tok.normalizer = normalizers.NFC()
     tok.pre_tokenizer = pre_tokenizers.Sequence([
-        pre_tokenizers.Split(Regex(PRETOKENIZE_REGEX), behavior="isolated", invert=False),
+        pre_tokenizers.Split(Regex(PRETOKENIZERS[settings["pretokenize"]]), behavior="isolated", invert=False),
         pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False),
     ])
     tok.decoder = decoders.ByteLevel()
