@@ -17,6 +17,7 @@ model:
   dtype: float32
   device: cpu
   finetune: full
+  decoding: constrained  # a minutes-old model from scratch emits invalid JSON often; free decoding: policy.decoding=free
   lora: {r: 8, alpha: 16, dropout: 0.0}
 train:
   lr: 3.0e-3
