@@ -6,7 +6,7 @@ model:
   name: tiny
   path: null  # null: build once into ${paths.cache_dir}/tiny-qwen3vl-<hash>
   seed: 0
-  image_size: 64  # (64/32)^2 = 4 visual tokens per image
+  image_size: 128  # (128/32)^2 = 16 visual tokens per image (64: 4; the target is a few pixels at 64)
   size:  # overrides of dbfly.model.tiny.TINY_DEFAULTS
     hidden_size: 128
     intermediate_size: 384
@@ -23,7 +23,7 @@ train:
   lr: 3.0e-3
   batch_size: 8
   accumulate_grad_batches: 1
-  max_epochs: 1
+  max_epochs: 2  # 2 passes over 8,000 samples (reports/benchmarks/issue4_model.md: the runs compared)
   max_train_samples: 8000
   num_workers: 1  # render/encode the next batch while the model trains
   warmup_ratio: 0.05
