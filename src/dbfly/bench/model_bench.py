@@ -9,6 +9,8 @@ from pathlib import Path
 
 import torch
 
+IMAGE_SIZE = 128  # the tiny default (conf/model/tiny.yaml): 16 visual tokens per view
+
 
 def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -34,7 +36,7 @@ def _setup(path, root, batch_size: int, n: int):
 
     model, proc = load_model_and_processor(path)
     model = apply_finetuning(model, "full")
-    dm = DBFlyDataModule(str(root), get_variant("full"), proc, proc.tokenizer.pad_token_id, 64,
+    dm = DBFlyDataModule(str(root), get_variant("full"), proc, proc.tokenizer.pad_token_id, IMAGE_SIZE,
                          batch_size=batch_size, val_fraction=0.0, max_train_samples=n)
     dm.setup("fit")
     batches = list(dm.train_dataloader())  # encoded and rendered up front: measure the model alone
@@ -47,7 +49,7 @@ def _decisions(model, proc, eps, items, decisions: int) -> dict:
     out = {}
     for decoding in ("free", "constrained"):
         for bs in (1, 8):
-            pol = VLMPolicy(model, proc, "full", image_size=64, decoding=decoding, max_new_tokens=256)
+            pol = VLMPolicy(model, proc, "full", image_size=IMAGE_SIZE, decoding=decoding, max_new_tokens=256)
             pol.reset(eps)
             t0 = time.perf_counter()
             parsed = []
@@ -85,9 +87,9 @@ def bench_model(steps: int = 30, batch_size: int = 8, decisions: int = 16, model
     with tempfile.TemporaryDirectory() as tmp:
         root = _bench_root(tmp)
         cache = Path(tmp) / "cache"
-        paths = {"default": model_dir or ensure_tiny_model(cache, seed=0, image_size=64)}
+        paths = {"default": model_dir or ensure_tiny_model(cache, seed=0, image_size=IMAGE_SIZE)}
         if model_dir is None:
-            paths["words"] = ensure_tiny_model(cache, seed=0, image_size=64, pretokenize="words")
+            paths["words"] = ensure_tiny_model(cache, seed=0, image_size=IMAGE_SIZE, pretokenize="words")
         setups = {k: _setup(p, root, batch_size, steps * batch_size) for k, p in paths.items()}
         runs = {"default": ("default", answer_loss), "full_logits": ("default", lambda m, b: m(**b).loss)}
         if "words" in setups:
