@@ -29,6 +29,7 @@ import numpy as np
 
 from dbfly.geometry import yaw_to_quat
 
+from .fake_faults import Faults
 from .fake_world import FakeWorld
 
 RESPONSE = 1  # msgpack-rpc message type
@@ -47,43 +48,11 @@ def _q(q) -> dict:  # q is x,y,z,w
     return {"w_val": float(q[3]), "x_val": float(q[0]), "y_val": float(q[1]), "z_val": float(q[2])}
 
 
-class _Faults:
-    """Armed faults; each matches a method ('*' any) after skipping `after` matching calls."""
-
-    def __init__(self, specs: Sequence[dict] = ()):
-        self.specs = [self._check(dict(s)) for s in specs]
-
-    @staticmethod
-    def _check(s: dict) -> dict:
-        kinds = ("delay", "drop", "malformed", "crash", "error", "stall", "slow")
-        if s.get("fault") not in kinds:
-            raise ValueError(f"fault must be one of {kinds}, got {s.get('fault')!r}")
-        s.setdefault("method", "moveOnPath" if s["fault"] in ("stall", "slow") else "*")
-        s.setdefault("count", 1)
-        s.setdefault("after", 0)
-        return s
-
-    def add(self, spec: dict) -> None:
-        self.specs.append(self._check(dict(spec)))
-
-    def take(self, method: str, kinds: Sequence[str]) -> dict | None:
-        for s in self.specs:
-            if s["fault"] not in kinds or s["method"] not in ("*", method) or s["count"] == 0:
-                continue
-            if s["after"] > 0:
-                s["after"] -= 1
-                continue
-            if s["count"] > 0:
-                s["count"] -= 1
-            return s
-        return None
-
-
 class FakeAirSim:
     """The dispatcher: one multirotor in a FakeWorld. Method names are AirSim's RPC names."""
 
     def __init__(self, world: FakeWorld, faults: Sequence[dict] = ()):
-        self.world, self.faults = world, _Faults(faults)
+        self.world, self.faults = world, Faults(faults)
         self.calls: list = []
         self.api_control = self.armed = False
         self.flight: dict | None = None
@@ -308,7 +277,7 @@ class FakeSceneServer:
         return self.history
 
     def fake_set_launch_faults(self, faults, launches=1):
-        self.launch_faults = [_Faults._check(dict(f)) for f in faults]
+        self.launch_faults = [Faults.check(dict(f)) for f in faults]
         self.launches_left = int(launches)
         return True
 
