@@ -8,6 +8,7 @@ import numpy as np
 from dbfly.data import uav_vln_fov as ds
 from dbfly.data.episode import Episode
 from dbfly.geometry import yaw_to_quat
+from dbfly.sim.airsim.connection import close_rpc_client
 from dbfly.sim.airsim.fake_server import launch_fake_airsim
 
 ALT = -10.0
@@ -54,8 +55,7 @@ class Control:
         return [c for c in self.client.call("fake_calls") if method is None or c[0] == method]
 
     def close(self):
-        self.client.close()
-        self.client._loop.dettach_periodic_callback()
+        close_rpc_client(self.client)
 
 
 @contextmanager

@@ -144,19 +144,11 @@ def test_scene_switches_and_shared_server_preemption(tmp_path):
     assert all(r["success"] and r["steps"] == 6 for r in recs.values())
 
 
-class KilledAt(ExpertPolicy):
+class KilledAt(CountingExpert):
     """Stands for a killed process: interrupts the run at the second episode's first decision."""
 
-    def __init__(self):
-        super().__init__()
-        self.seen = []
-
-    def reset(self, episodes):
-        self.seen += [e.id for e in episodes]
-        super().reset(episodes)
-
     def act(self, batch):
-        if len(self.seen) > 1:
+        if len(self.resets) > 1:
             raise KeyboardInterrupt
         return super().act(batch)
 

@@ -3,6 +3,7 @@
 # "Real scenes (sim=airsim)". Built once per run into a pool of instances, one per episode flown at once.
 sim:
   name: airsim
+  factory: dbfly.sim.airsim.simulator_factory  # one pool of instances shared by the episodes flown at once
   protocol: dbfly  # dbfly: simulated-time limits only | release: + the released loop's stuck (20 samples < 0.1 m) and 5 s wall-clock rules
   # where the simulators are: running AirSim instances (host:port each) ...
   endpoints: [127.0.0.1:41451]

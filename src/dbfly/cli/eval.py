@@ -40,15 +40,18 @@ def build_settings(cfg: DictConfig):
     return EvalSettings(batch_size=int(e.batch_size), max_steps=int(e.max_steps), success_radius=float(e.success_radius),
                         no_progress_steps=int(e.no_progress_steps), max_abs=float(e.max_abs),
                         num_shards=int(e.num_shards), shard_index=int(e.shard_index), rerun=str(e.rerun),
-                        sim_retries=int(e.get("sim_retries", 2)))
+                        sim_retries=int(e.sim_retries))
 
 
 def sim_factory(cfg: DictConfig, timing: Counter | None = None):
+    """make_sim for the engine: a sim config naming a `factory` (e.g. the AirSim pool shared by the
+    episodes flown at once) builds it from (config, eval.batch_size); else one instance per episode."""
     sim_cfg = OmegaConf.to_container(cfg.sim, resolve=True)
-    if cfg.sim.name == "airsim":  # one pool of AirSim instances shared by the episodes flown at once
-        from ..sim.airsim import simulator_factory
+    factory = sim_cfg.pop("factory", None)
+    if factory:
+        from hydra.utils import get_method
 
-        return simulator_factory(sim_cfg, int(cfg.eval.batch_size))
+        return get_method(factory)(sim_cfg, int(cfg.eval.batch_size))
     sim_cfg.pop("name", None)
     extra = {"timing": timing} if timing is not None and cfg.sim.name == "procedural" else {}
     return lambda: instantiate(sim_cfg, **extra)

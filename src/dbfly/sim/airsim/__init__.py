@@ -30,7 +30,7 @@ class AirSimFactory:
 
 
 def simulator_factory(sim_cfg: Mapping[str, Any], batch_size: int, **sim_kwargs) -> AirSimFactory:
-    """From the sim config group (name/_target_ ignored); instances default to eval.batch_size."""
+    """From the sim config group (name / _target_ / factory ignored); instances default to eval.batch_size."""
     settings = AirSimSettings.from_config(sim_cfg)
     return AirSimFactory(settings, settings.instances or int(batch_size), **sim_kwargs)
 

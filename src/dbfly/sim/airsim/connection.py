@@ -22,6 +22,17 @@ def _import_client():
     return cosysairsim, msgpackrpc
 
 
+def close_rpc_client(session) -> None:
+    """Close a msgpackrpc.Client and stop the 1 s timeout tick it registered on the thread's loop
+    (a closed client's tick would otherwise outlive it)."""
+    try:
+        session.close()
+    finally:
+        loop = getattr(session, "_loop", None)
+        if loop is not None:
+            loop.dettach_periodic_callback()
+
+
 class Connection:
     """A MultirotorClient on host:port. ``call`` runs one client method and classifies faults."""
 
@@ -43,14 +54,9 @@ class Connection:
     def close(self) -> None:
         if self.client is None:
             return
-        session = self.client.client
         try:
-            session.close()
+            close_rpc_client(self.client.client)
         finally:
-            # each client registers a 1 s timeout tick on the thread's loop; a closed one must stop it
-            loop = getattr(session, "_loop", None)
-            if loop is not None:
-                loop.dettach_periodic_callback()
             self.client = None
 
     def call(self, what: str, fn: Callable[[Any], Any]) -> Any:

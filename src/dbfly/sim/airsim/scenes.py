@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 
 from ..base import SimulatorError, SimulatorFault
+from .connection import close_rpc_client
 from .settings import AirSimSettings, parse_address
 
 log = logging.getLogger("dbfly.sim.airsim")
@@ -42,8 +43,7 @@ class SceneServerClient:
         except msgpackrpc.error.RPCError as e:
             raise SimulatorError(f"scene server {self.address}: {method} answered with an error: {e}") from None
         finally:
-            client.close()
-            client._loop.dettach_periodic_callback()  # its 1 s timeout tick would outlive it
+            close_rpc_client(client)
 
     def ping(self) -> bool:
         return bool(self._call("ping"))

@@ -59,7 +59,7 @@ class AirSimSettings:
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> "AirSimSettings":
         known = {f.name for f in fields(cls)}
-        data = {k: v for k, v in dict(cfg).items() if k not in ("name", "_target_")}
+        data = {k: v for k, v in dict(cfg).items() if k not in ("name", "_target_", "factory")}
         unknown = sorted(set(data) - known)
         if unknown:
             raise ValueError(f"sim: unknown AirSim setting(s) {unknown}; known: {sorted(known)}")

@@ -160,8 +160,10 @@ class AirSimSimulator:
         n = np.linalg.norm(ori)
         if not 0.5 < n < 1.5:
             raise _malformed(f"vehicle orientation is not a unit quaternion: {ori}")
-        stamp = getattr(st, "timestamp", 0)
-        self._state = (pos, ori / n, int(stamp) if isinstance(stamp, (int, np.integer)) else 0)
+        stamp = getattr(st, "timestamp", None)
+        if not isinstance(stamp, (int, np.integer)):  # the simulated clock of the flight's duration
+            raise _malformed(f"getMultirotorState timestamp is {stamp!r}")
+        self._state = (pos, ori / n, int(stamp))
         return self._state
 
     def _collision(self) -> tuple[bool, int]:
