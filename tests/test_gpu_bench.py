@@ -34,9 +34,11 @@ def test_synthetic_sample_is_shaped_like_a_real_one():
         synthetic_sample(cfg, 450, 10, 10)
 
 
-def test_bench_gpu_runs_its_code_path_on_cpu():
+@pytest.mark.parametrize("checkpointing", [False, True])
+def test_bench_gpu_runs_its_code_path_on_cpu(checkpointing):
     r = bench_gpu(device="cpu", dtype="float32", image_size=64, prompt_tokens=40, answer_tokens=12, decision_batch=2,
-                  text=SMALL_TEXT, vision=SMALL_VISION)
+                  activation_checkpointing=checkpointing, text=SMALL_TEXT, vision=SMALL_VISION)
+    assert r["activation_checkpointing"] is checkpointing
     assert r["new_tokens"] == 12 and r["visual_tokens_per_image"] == 4
     assert 0 < r["trainable_parameters"] < r["parameters"]  # LoRA only
     assert r["train_peak_gb"] is None and r["train_step_s"] > 0 and torch.isfinite(torch.tensor(r["loss"]))
