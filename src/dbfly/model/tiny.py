@@ -90,8 +90,9 @@ PRETOKENIZE_REGEX = (
 )
 
 # "phrases": only quoted identifiers and numbers are kept whole; the text between may merge
-# across words, so the fixed prompt text (340 tokens word by word) trains into ~40 tokens and a
-# CPU training step costs far less. Field names, enum values and numbers stay units of their own.
+# across words, so the full variant's system + user prompt (340 tokens word by word) becomes ~56
+# and a CPU training step is ~1.8x faster (model bench). Field names, enum values and numbers stay
+# units of their own.
 PHRASE_REGEX = r'"[A-Za-z_]+"| ?-?\p{N}+(?:\.\p{N}+)?'
 PRETOKENIZERS = {"words": PRETOKENIZE_REGEX, "phrases": PHRASE_REGEX}
 
