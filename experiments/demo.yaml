@@ -12,6 +12,7 @@ train:
   max_epochs: 1  # the demo shows the platform; dbfly-train's default schedule is 2 x 8,000 samples
   max_val_samples: 16
   num_workers: 0  # jobs already run two at a time
+  prefetch_workers: 1
 eval:
   progress: false
   rerun: first:3

@@ -241,3 +241,49 @@ def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
     assert cfg["deliberation"]["preset"] == "release" and cfg["model"]["path"] == str(merged)
     recs = [json.loads(x) for x in (tmp_path / "eval" / "records" / "test.jsonl").read_text().splitlines()]
     assert len(recs) == len(load_episodes(tiny_bench, "test")) and all(r["steps"] == 1 for r in recs)
+
+
+def test_cached_encodings_and_prefetched_views_equal_fresh_ones(tiny_bench, tiny_dir):
+    """A second epoch reuses the cached text encoding and recomputes only pixel_values; views
+    prefetched by forked processes equal views rendered on access. Both must give exactly the
+    tensors of a fresh, uncached encoding."""
+    from dbfly.model.datamodule import SampleDataset
+    from dbfly.model.encoding import encode_example
+
+    _, proc = load_model_and_processor(tiny_dir)
+    eps = load_episodes(tiny_bench, "train")
+    ss = build_samples(eps, "full")
+    picks = ss.samples[:3] + ss.samples[-3:]
+    variant = get_variant("full")
+    cached = SampleDataset(picks, eps, proc, variant, 64)
+    report = cached.prefetch(workers=2)
+    assert report["views"] == len({(s.episode_index, s.t) for s in picks}) and report["workers"] == 2
+    assert cached.prefetch(workers=2)["views"] == 0  # nothing left to load
+    plain = SampleDataset(picks, eps, proc, variant, 64, cache_images=False, cache_text=False)
+    for i, s in enumerate(picks):
+        first, second = cached[i], cached[i]  # second: from the text cache
+        from dbfly.data.uav_vln_fov import load_frame_images
+        from dbfly.model.loading import resize_views
+
+        fresh_ex = encode_example(proc, sample_messages(s, variant, s.answer),
+                                  resize_views(load_frame_images(eps[s.episode_index], s.t), 64), train=True)
+        for ex in (first, second, plain[i]):
+            assert set(ex) == set(fresh_ex)
+            for k in fresh_ex:
+                assert torch.equal(ex[k], fresh_ex[k]), (i, k)
+    assert i in cached._text and plain._text is None
+
+
+def test_cached_encoding_refuses_views_of_another_size(tiny_bench, tiny_dir):
+    from dbfly.model.encoding import image_inputs
+    from dbfly.model.datamodule import SampleDataset
+
+    _, proc = load_model_and_processor(tiny_dir)
+    eps = load_episodes(tiny_bench, "train")
+    s = build_samples(eps, "full").samples[0]
+    ds = SampleDataset([s], eps, proc, get_variant("full"), 64)
+    grid = ds[0]["image_grid_thw"]
+    import numpy as np
+
+    with pytest.raises(ValueError, match="image grids"):
+        image_inputs(proc, [np.zeros((64, 128, 3), np.uint8)] * 2, expect_grid=grid)

@@ -25,5 +25,6 @@ train:
   accumulate_grad_batches: 1
   max_epochs: 2  # 2 passes over 8,000 samples (reports/benchmarks/issue4_model.md: the runs compared)
   max_train_samples: 8000
-  num_workers: 1  # render/encode the next batch while the model trains
+  num_workers: 0  # the views are prefetched and the text encodings cached: a loader worker would only compete for the 2 cores
+  prefetch_workers: 2  # render every training view up front on both cores
   warmup_ratio: 0.05

@@ -10,6 +10,7 @@ val_fraction: 0.05  # held-out slice of train (whole episodes) for validation
 max_train_samples: null  # cap (counted in the run's report) for CPU-sized runs
 max_val_samples: 64
 num_workers: 0
+prefetch_workers: 0  # >0: load every training view into memory up front with that many processes (CPU-sized runs)
 activation_checkpointing: false
 max_length: null
 resume: null  # a Lightning checkpoint (adapter + optimizer state) to resume from

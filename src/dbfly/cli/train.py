@@ -67,7 +67,8 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          seed=int(cfg.seed), batch_size=int(t.batch_size), val_fraction=float(t.val_fraction),
                          max_train_samples=t.max_train_samples, max_val_samples=t.max_val_samples,
                          num_workers=int(t.num_workers), skip_invalid=bool(cfg.data.skip_invalid),
-                         meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals))
+                         meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals),
+                         prefetch_workers=int(t.prefetch_workers))
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing))
     ckpt = ModelCheckpoint(dirpath=out / "checkpoints", save_last=True, save_top_k=0)

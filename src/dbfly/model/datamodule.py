@@ -20,35 +20,85 @@ def sample_messages(sample: Sample, variant: Variant, answer: str | None = None)
     return build_messages(sample.instruction, sample.prior, sample.corridor_state, variant, answer=answer)
 
 
+_PREFETCH: dict = {}  # (episodes, image_size) for the forked prefetch workers
+
+
+def _views(episodes, size: int, key: tuple[int, int]) -> list:
+    from .loading import resize_views
+
+    return resize_views(load_frame_images(episodes[key[0]], key[1]), size)
+
+
+def _prefetch_job(key):
+    return key, _views(_PREFETCH["episodes"], _PREFETCH["image_size"], key)
+
+
 class SampleDataset(Dataset):
-    """Encodes (messages, front/down images, answer) on access; images cached once rendered."""
+    """Encodes (messages, front/down images, answer) on access.
+
+    The views are cached once loaded (rendered or read). The text part of an encoding (ids,
+    masks, labels, image grids) is cached too: it never changes across epochs, so a later
+    epoch only recomputes `pixel_values` from the cached views (the processor's image step,
+    tested equal to a fresh encoding). :meth:`prefetch` loads every view up front in
+    parallel processes, so training does not wait on the renderer."""
 
     def __init__(self, samples: Sequence[Sample], episodes: Sequence, processor, variant: Variant,
-                 image_size: int, max_length: int | None = None, cache_images: bool = True):
+                 image_size: int, max_length: int | None = None, cache_images: bool = True,
+                 cache_text: bool = True):
         self.samples, self.episodes, self.processor = list(samples), episodes, processor
         self.variant, self.image_size, self.max_length = variant, int(image_size), max_length
         self._cache: dict = {} if cache_images else None
+        self._text: dict = {} if cache_text else None
 
     def __len__(self) -> int:
         return len(self.samples)
 
     def images(self, s: Sample):
-        from .loading import resize_views
-
         key = (s.episode_index, s.t)
         if self._cache is not None and key in self._cache:
             return self._cache[key]
-        ims = resize_views(load_frame_images(self.episodes[s.episode_index], s.t), self.image_size)
+        ims = _views(self.episodes, self.image_size, key)
         if self._cache is not None:
             self._cache[key] = ims
         return ims
 
+    def prefetch(self, workers: int = 1) -> dict:
+        """Load every sample's views into the cache (`workers` forked processes); returns
+        counts and seconds for the run's report."""
+        import time
+
+        if self._cache is None:
+            return {"views": 0, "seconds": 0.0, "workers": 0}
+        t0 = time.perf_counter()
+        keys = sorted({(s.episode_index, s.t) for s in self.samples} - set(self._cache))
+        if workers > 1 and len(keys) > 1 and sys.platform == "linux":
+            import multiprocessing as mp
+
+            _PREFETCH.update(episodes=self.episodes, image_size=self.image_size)
+            try:
+                with mp.get_context("fork").Pool(int(workers)) as pool:
+                    for key, ims in pool.imap_unordered(_prefetch_job, keys, chunksize=32):
+                        self._cache[key] = ims
+            finally:
+                _PREFETCH.clear()
+        else:
+            for key in keys:
+                self._cache[key] = _views(self.episodes, self.image_size, key)
+        return {"views": len(keys), "seconds": round(time.perf_counter() - t0, 2), "workers": int(workers)}
+
     def __getitem__(self, i: int) -> dict:
-        from .encoding import encode_example
+        from .encoding import encode_example, image_inputs
 
         s = self.samples[i]
-        return encode_example(self.processor, sample_messages(s, self.variant, s.answer), self.images(s), train=True,
-                              max_length=self.max_length)
+        if self._text is not None and i in self._text:
+            ex = dict(self._text[i])
+            ex.update(image_inputs(self.processor, self.images(s), expect_grid=ex["image_grid_thw"]))
+            return ex
+        ex = encode_example(self.processor, sample_messages(s, self.variant, s.answer), self.images(s), train=True,
+                            max_length=self.max_length)
+        if self._text is not None:
+            self._text[i] = {k: v for k, v in ex.items() if k != "pixel_values"}
+        return ex
 
 
 @dataclass
@@ -73,13 +123,14 @@ class DBFlyDataModule(L.LightningDataModule):
                  preset: str = "paper", overrides: dict | None = None, seed: int = 42, batch_size: int = 1,
                  val_fraction: float = 0.05, max_train_samples: int | None = None, max_val_samples: int | None = 64,
                  num_workers: int = 0, skip_invalid: bool = False, meta_dir=None, max_length: int | None = None,
-                 decimals: int = 4):
+                 decimals: int = 4, prefetch_workers: int = 0):
         super().__init__()
         self.kw = dict(data_root=data_root, preset=preset, overrides=overrides or {}, seed=seed,
                        skip_invalid=skip_invalid, meta_dir=meta_dir, decimals=decimals)
         self.variant, self.processor, self.pad_token_id, self.image_size = variant, processor, pad_token_id, image_size
         self.batch_size, self.val_fraction, self.num_workers = int(batch_size), float(val_fraction), int(num_workers)
         self.max_train_samples, self.max_val_samples, self.max_length = max_train_samples, max_val_samples, max_length
+        self.prefetch_workers = int(prefetch_workers)  # 0: views load on first access
         self.report: dict = {}
 
     def setup(self, stage: str | None = None) -> None:
@@ -106,6 +157,9 @@ class DBFlyDataModule(L.LightningDataModule):
         self.val_episode_ids = sorted({ss.samples[i].episode_id for i in plan.val})
         self.report = dict(ss.report(), train_samples=len(train), val_samples=len(val), capped=capped,
                            val_episodes=self.val_episode_ids, load_report=eps.report.as_dict())
+        if self.prefetch_workers > 0:  # every view in memory before the first step (CPU-sized runs)
+            self.report["prefetch"] = {"train": self.train_set.prefetch(self.prefetch_workers),
+                                       "val": self.val_set.prefetch(self.prefetch_workers)}
 
     def _loader(self, ds, shuffle: bool):
         from .encoding import Collator

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 import torch
 
-__all__ = ["IGNORE_INDEX", "PAD_VALUES", "encode_example", "Collator", "count_images"]
+__all__ = ["IGNORE_INDEX", "PAD_VALUES", "encode_example", "image_inputs", "Collator", "count_images"]
 
 IGNORE_INDEX = -100
 # padding value per padded key (pad_token_id for input_ids is the collator's)
@@ -154,6 +154,17 @@ def encode_example(processor, messages: Sequence[dict], images: "Sequence[Any] |
     labels[n_prompt:n_prompt + n_sup] = input_ids[n_prompt:n_prompt + n_sup]
     out["labels"] = labels
     return out
+
+
+def image_inputs(processor, images: Sequence[Any], expect_grid: "torch.Tensor | None" = None) -> dict:
+    """``pixel_values`` and ``image_grid_thw`` of the views alone: the processor's image step,
+    the same tensors :func:`encode_example` returns for them. `expect_grid`: the grid a cached
+    text encoding was built for (a ValueError if the views now give another)."""
+    out = processor.image_processor(images=list(images), return_tensors="pt")
+    grid = out["image_grid_thw"]
+    if expect_grid is not None and not torch.equal(grid, expect_grid):
+        raise ValueError(f"the views give image grids {grid.tolist()}, the cached encoding has {expect_grid.tolist()}")
+    return {"pixel_values": out["pixel_values"], "image_grid_thw": grid}
 
 
 class Collator:
