@@ -139,6 +139,22 @@ def test_settings_are_validated():
         tiny_settings(0, 48)
     with pytest.raises(ValueError, match="deepstack"):
         tiny_settings(0, 64, deepstack_visual_indexes=[2])
+    with pytest.raises(ValueError, match="patch_size"):
+        tiny_settings(0, 64, patch_size=14)
+
+
+def test_patch_8_quadruples_the_visual_tokens(tmp_path):
+    """patch_size=8: (64 / (2*8))**2 = 16 visual tokens per 64 px view instead of 4, in the
+    vision config, the processor and the encoded prompt alike."""
+    d = build_tiny_model(tmp_path / "p8", seed=0, image_size=IMAGE_SIZE, patch_size=8)
+    model, proc = load_model_and_processor(d)
+    assert model.config.vision_config.patch_size == proc.image_processor.patch_size == 8
+    assert visual_tokens_per_image(proc, IMAGE_SIZE) == 16
+    ex, _ = _example(proc, np.random.default_rng(0))
+    assert int((ex["input_ids"] == model.config.image_token_id).sum()) == 2 * 16
+    assert ex["pixel_values"].shape == (2 * 8 * 8, 3 * 2 * 8 * 8)  # 8x8 patches of 8 px per view, C*T*P*P
+    with torch.no_grad():
+        assert torch.isfinite(model(**_unbatch(ex)).logits).all()
 
 
 # ----------------------------------------------------------------------------- tokenizer / template

@@ -21,10 +21,11 @@ What is in it
   ``TokenizersBackend`` (= ``PreTrainedTokenizerFast``) so that ``tokenizer.json`` loads
   verbatim: transformers 5's ``Qwen2Tokenizer`` would rebuild the pre-tokenizer with
   Qwen's digit-splitting regex and silently change the tokenization.
-- Processor: ``Qwen3VLProcessor`` = Qwen2-VL image processor (patch 16, temporal patch 2,
-  merge 2, mean/std 0.5 as Qwen3-VL) with min_pixels = max_pixels = image_size**2, so a
-  square image of any size becomes image_size x image_size: (image_size/32)**2 visual
-  tokens (4 for 64); a Qwen3-VL video processor with the same patch settings (the
+- Processor: ``Qwen3VLProcessor`` = Qwen2-VL image processor (patch 16 as Qwen3-VL, or
+  the ``patch_size`` setting; temporal patch 2, merge 2, mean/std 0.5 as Qwen3-VL) with
+  min_pixels = max_pixels = image_size**2, so a square image of any size becomes
+  image_size x image_size: (image_size/(2*patch))**2 visual tokens (4 for 64 at patch 16);
+  a Qwen3-VL video processor with the same patch settings (the
   processor's constructor takes one); the Qwen3-VL chat template (:data:`CHAT_TEMPLATE`).
 """
 from __future__ import annotations
@@ -71,6 +72,7 @@ TINY_DEFAULTS: dict[str, Any] = {
     "mrope_section": [4, 2, 2],  # sums to head_dim // 2
     "max_position_embeddings": 4096,
     # vision model
+    "patch_size": 16,  # Qwen3-VL's; 8 gives 4x the visual tokens (a 128 px view: 64 instead of 16)
     "vision_depth": 2,
     "vision_hidden_size": 32,
     "vision_num_heads": 2,
@@ -158,6 +160,8 @@ def tiny_settings(seed: int = 0, image_size: int = 64, **size_overrides) -> dict
     s.update({k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in size_overrides.items()})
     s["seed"] = int(seed)
     s["image_size"] = int(image_size)
+    if s["patch_size"] not in (8, 16):
+        raise ValueError(f"patch_size must be 8 or 16, got {s['patch_size']!r}")
     if s["image_size"] <= 0 or s["image_size"] % 32:
         raise ValueError(f"image_size must be a positive multiple of 32 (patch 16 x merge 2), got {image_size}")
     if sum(s["mrope_section"]) != s["head_dim"] // 2 or len(s["mrope_section"]) != 3:
@@ -299,7 +303,7 @@ def build_processor(tokenizer, settings: dict):
     from transformers import Qwen2VLImageProcessor, Qwen3VLProcessor, Qwen3VLVideoProcessor
 
     pixels = settings["image_size"] ** 2
-    common = dict(patch_size=16, temporal_patch_size=2, merge_size=2,
+    common = dict(patch_size=int(settings["patch_size"]), temporal_patch_size=2, merge_size=2,
                   image_mean=[0.5, 0.5, 0.5], image_std=[0.5, 0.5, 0.5])
     image_processor = Qwen2VLImageProcessor(size={"shortest_edge": pixels, "longest_edge": pixels}, **common)
     video_processor = Qwen3VLVideoProcessor(size={"shortest_edge": pixels, "longest_edge": 4 * pixels}, **common)
@@ -329,7 +333,7 @@ def build_config(settings: dict, tokenizer):
         vision_config=dict(
             depth=s["vision_depth"], hidden_size=s["vision_hidden_size"], num_heads=s["vision_num_heads"],
             intermediate_size=s["vision_intermediate_size"], out_hidden_size=s["hidden_size"],
-            patch_size=16, temporal_patch_size=2, spatial_merge_size=2,
+            patch_size=int(s["patch_size"]), temporal_patch_size=2, spatial_merge_size=2,
             deepstack_visual_indexes=list(s["deepstack_visual_indexes"]),
             num_position_embeddings=s["num_position_embeddings"],
         ),
@@ -374,7 +378,7 @@ def build_tiny_model(out_dir: "str | os.PathLike", seed: int = 0, image_size: in
     n_params = sum(p.numel() for p in model.parameters())
     stamp = {"hash": digest, "settings": settings, "format": FORMAT_VERSION, "versions": _versions(),
              "n_parameters": int(n_params), "tokenizer_vocab_size": len(tokenizer),
-             "visual_tokens_per_image": (settings["image_size"] // 32) ** 2}
+             "visual_tokens_per_image": (settings["image_size"] // (2 * settings["patch_size"])) ** 2}
     (out / STAMP_FILE).write_text(json.dumps(stamp, indent=2, sort_keys=True) + "\n")
     return out
 
