@@ -287,3 +287,16 @@ def test_cached_encoding_refuses_views_of_another_size(tiny_bench, tiny_dir):
 
     with pytest.raises(ValueError, match="image grids"):
         image_inputs(proc, [np.zeros((64, 128, 3), np.uint8)] * 2, expect_grid=grid)
+
+
+def test_input_pipeline_bench_reports_each_path(tiny_bench, tiny_dir, monkeypatch):
+    """The model bench's data-time comparison runs on a benchmark and covers every path."""
+    from dbfly.bench import model_bench
+
+    monkeypatch.setattr(model_bench, "IMAGE_SIZE", 64)
+    r = model_bench._input_pipeline(tiny_dir, tiny_bench, n=6)
+    assert r["samples"] == 6
+    for k in ("prefetch_1_proc_ms_per_view_pair", "prefetch_2_proc_ms_per_view_pair", "first_epoch_ms_per_sample",
+              "later_epoch_ms_per_sample"):
+        assert r[k] > 0, k
+    assert r["later_vs_first"] == pytest.approx(r["later_epoch_ms_per_sample"] / r["first_epoch_ms_per_sample"])

@@ -43,6 +43,33 @@ def _setup(path, root, batch_size: int, n: int):
     return model, proc, batches
 
 
+def _input_pipeline(path, root, n: int = 96) -> dict:
+    """Per-sample data time of the training loop, side by side: a first epoch that renders on
+    access and encodes in full, a later epoch (cached views and text), and the up-front
+    prefetch of the views with 1 and 2 processes."""
+    from ..data.samples import build_samples
+    from ..data.uav_vln_fov import load_episodes
+    from ..model.datamodule import SampleDataset
+    from ..model.loading import load_model_and_processor
+    from ..variants import get_variant
+
+    _, proc = load_model_and_processor(path)
+    eps = load_episodes(root, "train")
+    samples = build_samples(eps, "full").samples[:n]
+    out = {"samples": len(samples)}
+    for workers in (1, 2):
+        ds = SampleDataset(samples, eps, proc, get_variant("full"), IMAGE_SIZE)
+        out[f"prefetch_{workers}_proc_ms_per_view_pair"] = 1e3 * ds.prefetch(workers)["seconds"] / len(samples)
+    cold = SampleDataset(samples, eps, proc, get_variant("full"), IMAGE_SIZE)
+    for name, ds in (("first_epoch", cold), ("later_epoch", cold)):
+        t0 = time.perf_counter()
+        for i in range(len(ds)):
+            ds[i]
+        out[f"{name}_ms_per_sample"] = 1e3 * (time.perf_counter() - t0) / len(samples)
+    out["later_vs_first"] = out["later_epoch_ms_per_sample"] / out["first_epoch_ms_per_sample"]
+    return out
+
+
 def _decisions(model, proc, eps, items, decisions: int) -> dict:
     from ..policy.vlm import VLMPolicy
 
@@ -90,6 +117,7 @@ def bench_model(steps: int = 30, batch_size: int = 8, decisions: int = 16, model
         paths = {"default": model_dir or ensure_tiny_model(cache, seed=0, image_size=IMAGE_SIZE)}
         if model_dir is None:
             paths["words"] = ensure_tiny_model(cache, seed=0, image_size=IMAGE_SIZE, pretokenize="words")
+        out["input_pipeline"] = _input_pipeline(paths["default"], root)
         setups = {k: _setup(p, root, batch_size, steps * batch_size) for k, p in paths.items()}
         runs = {"default": ("default", answer_loss), "full_logits": ("default", lambda m, b: m(**b).loss)}
         if "words" in setups:
