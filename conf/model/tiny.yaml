@@ -23,7 +23,7 @@ train:
   lr: 3.0e-3
   batch_size: 8
   accumulate_grad_batches: 1
-  max_epochs: 2  # 2 passes over 8,000 samples (reports/benchmarks/issue4_model.md: the runs compared)
+  max_epochs: 3  # 3 passes over 8,000 samples (reports/benchmarks/issue4_model.md: the runs compared)
   max_train_samples: 8000
   num_workers: 0  # the views are prefetched and the text encodings cached: a loader worker would only compete for the 2 cores
   prefetch_workers: 2  # render every training view up front on both cores
