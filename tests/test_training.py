@@ -257,7 +257,7 @@ def test_cached_encodings_and_prefetched_views_equal_fresh_ones(tiny_bench, tiny
     variant = get_variant("full")
     cached = SampleDataset(picks, eps, proc, variant, 64)
     report = cached.prefetch(workers=2)
-    assert report["views"] == len({(s.episode_index, s.t) for s in picks}) and report["workers"] == 2
+    assert report["views"] == len({(s.episode_index, s.t) for s in picks}) and report["workers"] == report["workers_asked"] == 2
     assert cached.prefetch(workers=2)["views"] == 0  # nothing left to load
     plain = SampleDataset(picks, eps, proc, variant, 64, cache_images=False, cache_text=False)
     for i, s in enumerate(picks):

@@ -63,15 +63,17 @@ class SampleDataset(Dataset):
         return ims
 
     def prefetch(self, workers: int = 1) -> dict:
-        """Load every sample's views into the cache (`workers` forked processes); returns
-        counts and seconds for the run's report."""
+        """Load every sample's views into the cache (`workers` forked processes; one process
+        where fork is unavailable); returns counts, seconds and the processes used, for the
+        run's report."""
         import time
 
         if self._cache is None:
-            return {"views": 0, "seconds": 0.0, "workers": 0}
+            return {"views": 0, "seconds": 0.0, "workers": 0, "workers_asked": int(workers)}
         t0 = time.perf_counter()
         keys = sorted({(s.episode_index, s.t) for s in self.samples} - set(self._cache))
-        if workers > 1 and len(keys) > 1 and sys.platform == "linux":
+        parallel = workers > 1 and len(keys) > 1 and sys.platform == "linux"
+        if parallel:
             import multiprocessing as mp
 
             _PREFETCH.update(episodes=self.episodes, image_size=self.image_size)
@@ -84,7 +86,8 @@ class SampleDataset(Dataset):
         else:
             for key in keys:
                 self._cache[key] = _views(self.episodes, self.image_size, key)
-        return {"views": len(keys), "seconds": round(time.perf_counter() - t0, 2), "workers": int(workers)}
+        return {"views": len(keys), "seconds": round(time.perf_counter() - t0, 2), "workers": int(workers) if parallel else 1,
+                "workers_asked": int(workers)}
 
     def __getitem__(self, i: int) -> dict:
         from .encoding import encode_example, image_inputs
