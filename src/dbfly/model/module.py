@@ -109,7 +109,9 @@ class DBFlyModule(L.LightningModule):
 
     def field_scores(self, logits: torch.Tensor, labels: torch.Tensor) -> dict[str, float]:
         """Teacher-forced per-field accuracy and waypoint L2: argmax tokens at the supervised
-        positions decoded and parsed with the same parser as the policy."""
+        positions decoded and parsed with the same parser as the policy. Each field is
+        predicted after the gold earlier fields, so a late field is easier than in free
+        running: `stop` after a gold "hover" is nearly given (acc_stop ~1 early in training)."""
         tok = self.processor.tokenizer
         pred = logits[:, :-1].argmax(-1)
         gold = labels[:, 1:]
