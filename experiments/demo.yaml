@@ -9,7 +9,7 @@ study: demo
 threads: 1  # two jobs in parallel on two cores
 train:
   max_train_samples: 1000
-  max_epochs: 1  # the demo shows the platform; dbfly-train's default schedule is 2 x 8,000 samples
+  max_epochs: 1  # the demo shows the platform; dbfly-train's default schedule is 3 x 8,000 samples
   max_val_samples: 16
   num_workers: 0  # jobs already run two at a time
   prefetch_workers: 1
