@@ -10,7 +10,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from dbfly.model.encoding import IGNORE_INDEX, Collator, encode_example
+from dbfly.model.encoding import IGNORE_INDEX, Collator, encode_example, model_inputs
 from dbfly.model.loading import (ModelDirError, load_model_and_processor, resize_views, resolve_dtype,
                                  visual_tokens_per_image)
 from dbfly.model.tiny import (QWEN_SPECIAL_TOKENS, STAMP_FILE, build_tiny_model, ensure_tiny_model, read_stamp,
@@ -64,7 +64,8 @@ def _example(processor, rng, i=0, train=True, variant="full"):
 
 
 def _unbatch(ex):
-    return {k: (v[None] if k in SEQ_KEYS else v) for k, v in ex.items()}
+    # the model's inputs and labels (the decision mask is the loss's, not the model's)
+    return {k: (v[None] if k in SEQ_KEYS else v) for k, v in ex.items() if k != "decision_mask"}
 
 
 # ----------------------------------------------------------------------------- build
@@ -296,13 +297,15 @@ def test_collator_padding(processor):
     n = max(lens)
     for side in ("right", "left"):
         b = Collator(pad, padding_side=side)(exs)
-        assert set(b) == {"input_ids", "attention_mask", "mm_token_type_ids", "labels", "pixel_values", "image_grid_thw"}
-        for k in SEQ_KEYS:
+        assert set(b) == {"input_ids", "attention_mask", "mm_token_type_ids", "labels", "decision_mask", "pixel_values",
+                          "image_grid_thw"}
+        for k in SEQ_KEYS + ("decision_mask",):
             assert b[k].shape == (2, n)
         for i, (e, L) in enumerate(zip(exs, lens)):
             sl = slice(0, L) if side == "right" else slice(n - L, n)
             rest = slice(L, n) if side == "right" else slice(0, n - L)
-            for k, fill in (("input_ids", pad), ("attention_mask", 0), ("labels", -100), ("mm_token_type_ids", 0)):
+            for k, fill in (("input_ids", pad), ("attention_mask", 0), ("labels", -100), ("mm_token_type_ids", 0),
+                            ("decision_mask", 0)):
                 assert torch.equal(b[k][i, sl], e[k])
                 assert (b[k][i, rest] == fill).all()
         assert torch.equal(b["pixel_values"], torch.cat([e["pixel_values"] for e in exs]))
@@ -326,7 +329,7 @@ def test_batched_loss_matches_unbatched(model, processor):
     assert exs[0]["input_ids"].shape != exs[1]["input_ids"].shape
     batch = Collator(processor.tokenizer.pad_token_id, padding_side="right")(exs)
     with torch.no_grad():
-        out = model(**batch)
+        out = model(**model_inputs(batch), labels=batch["labels"])
         per, n = _per_example_loss(out.logits, batch["labels"])
         assert torch.isfinite(out.loss)
         # HF's loss is the token-weighted mean over the batch
@@ -342,7 +345,7 @@ def test_backward_reaches_vision_and_text(model, processor):
     m = copy.deepcopy(model).train()
     rng = np.random.default_rng(7)
     batch = Collator(processor.tokenizer.pad_token_id)([_example(processor, rng, i)[0] for i in range(2)])
-    m(**batch).loss.backward()
+    m(**model_inputs(batch), labels=batch["labels"]).loss.backward()
     assert m.model.visual.patch_embed.proj.weight.grad.abs().sum() > 0
     assert m.model.language_model.layers[0].self_attn.q_proj.weight.grad.abs().sum() > 0
 

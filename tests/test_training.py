@@ -13,6 +13,7 @@ from dbfly.data.samples import build_samples
 from dbfly.evaluation.rollout import EvalSettings, RolloutEngine
 from dbfly.evaluation.records import RecordWriter
 from dbfly.model.datamodule import DBFlyDataModule, sample_messages
+from dbfly.model.encoding import model_inputs
 from dbfly.model.loading import load_model_and_processor
 from dbfly.model.module import DBFlyModule, NonFiniteLossError, answer_window, apply_finetuning, warmup_cosine
 from dbfly.model.tiny import ensure_tiny_model
@@ -54,7 +55,7 @@ def overfit(module, batch, steps):
     module.model.train()
     losses = []
     for _ in range(steps):
-        loss = module.model(**batch).loss
+        loss = module.model(**model_inputs(batch), labels=batch["labels"]).loss
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -90,7 +91,7 @@ def test_answer_window_loss_equals_the_full_sequence_loss(tiny_bench, tiny_dir):
     model, proc = fresh(tiny_dir)
     batch = next(iter(datamodule(tiny_bench, "full", proc).train_dataloader()))
     module = DBFlyModule(model, proc, get_variant("full"))
-    full = model(**batch).loss
+    full = model(**model_inputs(batch), labels=batch["labels"]).loss
     g_full = torch.autograd.grad(full, [p for p in model.parameters() if p.requires_grad][-1])[0]
     windowed = module.answer_loss(batch)
     g_win = torch.autograd.grad(windowed, [p for p in model.parameters() if p.requires_grad][-1])[0]
@@ -98,6 +99,56 @@ def test_answer_window_loss_equals_the_full_sequence_loss(tiny_bench, tiny_dir):
     assert windowed.item() == pytest.approx(full.item(), rel=1e-5)
     assert torch.allclose(g_win, g_full, rtol=1e-4, atol=1e-7)
 
+
+
+def test_decision_mask_covers_exactly_the_fields_before_the_waypoints(tiny_bench, tiny_dir):
+    """The decision part of each encoded answer decodes to the answer's text up to the
+    waypoints key, for a variant with all fields and for the waypoints-only one."""
+    _, proc = fresh(tiny_dir)
+    tok = proc.tokenizer
+    for variant in ("full", "traveluav_style"):
+        dm = datamodule(tiny_bench, variant, proc, n=4)
+        for i in range(len(dm.train_set)):
+            ex, s = dm.train_set[i], dm.train_set.samples[i]
+            m = ex["decision_mask"].bool()
+            assert not (m & (ex["labels"] == -100)).any()  # only supervised tokens
+            prefix = s.answer[:s.answer.index('"waypoints_body"')]
+            assert tok.decode(ex["input_ids"][m].tolist()) == prefix
+            if variant == "full":
+                assert '"stop"' in prefix and '"diagnosis"' in prefix
+            else:
+                assert prefix.strip() == "{"
+
+
+def test_decision_weight_reweighs_the_token_losses(tiny_bench, tiny_dir):
+    """The weighted loss equals sum(w * nll) / sum(w) computed by hand from the full-sequence
+    logits, with w on the decision tokens and 1 elsewhere; weight 1 is the plain mean."""
+    import torch.nn.functional as F
+
+    from dbfly.model.module import answer_loss
+
+    model, proc = fresh(tiny_dir)
+    batch = next(iter(datamodule(tiny_bench, "full", proc).train_dataloader()))
+    with torch.no_grad():
+        logits = model(**model_inputs(batch)).logits
+        nll = F.cross_entropy(logits[:, :-1].transpose(1, 2), batch["labels"][:, 1:], ignore_index=-100, reduction="none")
+        sup = batch["labels"][:, 1:] != -100
+        dec = batch["decision_mask"][:, 1:].bool()
+        assert dec.any() and (sup & ~dec).any()
+        for w in (1.0, 5.0):
+            weights = torch.where(dec, w, 1.0) * sup
+            expected = (nll * weights).sum() / weights.sum()
+            parts = {}
+            got = answer_loss(model, batch, decision_weight=w, parts=parts)
+            assert got.item() == pytest.approx(expected.item(), rel=1e-5)
+            assert parts["decision"].item() == pytest.approx(nll[dec].mean().item(), rel=1e-5)
+            assert parts["waypoints"].item() == pytest.approx(nll[sup & ~dec].mean().item(), rel=1e-5)
+        # a decision part with a higher loss than the rest pulls the weighted loss up
+        assert (answer_loss(model, batch, 5.0) > answer_loss(model, batch, 1.0)) == (nll[dec].mean() > nll[sup & ~dec].mean())
+    with pytest.raises(ValueError, match="decision_weight"):
+        DBFlyModule(model, proc, get_variant("full"), decision_weight=0.0)
+    with pytest.raises(ValueError, match="decision_mask"):
+        answer_loss(model, {k: v for k, v in batch.items() if k != "decision_mask"}, decision_weight=2.0)
 
 def test_lora_adapts_only_language_projections(tiny_dir):
     model, _ = fresh(tiny_dir, "lora")
@@ -232,7 +283,7 @@ def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
     dm = datamodule(tiny_bench, "full", proc, n=2, batch_size=2)
     batch = next(iter(dm.train_dataloader()))
     with torch.no_grad():
-        torch.testing.assert_close(with_adapter(**batch).logits, m_merged(**batch).logits, atol=1e-4, rtol=1e-4)
+        torch.testing.assert_close(with_adapter(**model_inputs(batch)).logits, m_merged(**model_inputs(batch)).logits, atol=1e-4, rtol=1e-4)
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "policy=vlm", f"model.path={merged}", "deliberation=release",
                         "data.split=test", f"data.root={tiny_bench}", "eval.max_steps=1", "eval.rerun=none",
                         "eval.progress=false", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True)

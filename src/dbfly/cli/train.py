@@ -70,7 +70,8 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals),
                          prefetch_workers=int(t.prefetch_workers))
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
-                         warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing))
+                         warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing),
+                         decision_weight=float(t.decision_weight))
     ckpt = ModelCheckpoint(dirpath=out / "checkpoints", save_last=True, save_top_k=0)
     loggers = [CSVLogger(out, name="logs")] + ([logger] if logger is not None else [])
     callbacks = [ckpt] + [c for c in (optuna_pruning_callback(),) if c is not None]

@@ -18,12 +18,15 @@ from typing import Any, Sequence
 
 import torch
 
-__all__ = ["IGNORE_INDEX", "PAD_VALUES", "encode_example", "image_inputs", "Collator", "count_images"]
+__all__ = ["IGNORE_INDEX", "PAD_VALUES", "WAYPOINTS_KEY", "encode_example", "image_inputs", "model_inputs", "Collator",
+           "count_images"]
 
 IGNORE_INDEX = -100
 # padding value per padded key (pad_token_id for input_ids is the collator's)
-PAD_VALUES = {"attention_mask": 0, "labels": IGNORE_INDEX, "mm_token_type_ids": 0}
-_SEQ_KEYS = ("input_ids", "attention_mask", "mm_token_type_ids", "labels")
+PAD_VALUES = {"attention_mask": 0, "labels": IGNORE_INDEX, "mm_token_type_ids": 0, "decision_mask": 0}
+_SEQ_KEYS = ("input_ids", "attention_mask", "mm_token_type_ids", "labels", "decision_mask")
+_LOSS_KEYS = ("labels", "decision_mask")  # training targets, never model inputs
+WAYPOINTS_KEY = '"waypoints_body"'  # the answer's decision part is everything before this key
 _CAT_KEYS = ("pixel_values", "image_grid_thw", "pixel_values_videos", "video_grid_thw")
 
 
@@ -79,7 +82,10 @@ def encode_example(processor, messages: Sequence[dict], images: "Sequence[Any] |
 
     Returns ``input_ids`` (L,), ``attention_mask`` (L,), ``mm_token_type_ids`` (L,),
     ``pixel_values`` (patches, C*T*P*P), ``image_grid_thw`` (n_images, 3) and, when `train`,
-    ``labels`` (L,) (-100 except the answer tokens and the closing ``<|im_end|>``).
+    ``labels`` (L,) (-100 except the answer tokens and the closing ``<|im_end|>``) and
+    ``decision_mask`` (L,) (1 on the supervised tokens of the answer's decision part, the
+    fields before ``"waypoints_body"``; 0 elsewhere), which the optional decision weight of
+    :func:`dbfly.model.module.answer_loss` uses.
 
     `max_length`: a ValueError (naming the lengths) if the prompt alone, or when `train` the
     prompt plus the answer, is longer; nothing is ever truncated.
@@ -133,7 +139,8 @@ def encode_example(processor, messages: Sequence[dict], images: "Sequence[Any] |
     # the tokenizer alone gives its ids, which must end the full sequence
     tok = getattr(processor, "tokenizer", processor)
     suffix = text[len(prompt_text):]
-    suffix_ids = tok(suffix, add_special_tokens=False)["input_ids"]
+    suffix_enc = tok(suffix, add_special_tokens=False, return_offsets_mapping=True)
+    suffix_ids = suffix_enc["input_ids"]
     n_suffix = len(suffix_ids)
     n_prompt = L - n_suffix
     if n_suffix == 0 or n_prompt <= 0 or input_ids[n_prompt:].tolist() != list(suffix_ids):
@@ -153,7 +160,17 @@ def encode_example(processor, messages: Sequence[dict], images: "Sequence[Any] |
     labels = torch.full_like(input_ids, IGNORE_INDEX)
     labels[n_prompt:n_prompt + n_sup] = input_ids[n_prompt:n_prompt + n_sup]
     out["labels"] = labels
+    cut = suffix.find(WAYPOINTS_KEY)  # -1 (no waypoints): the whole answer is the decision part
+    cut = len(suffix) if cut < 0 else cut
+    decision = torch.zeros_like(input_ids)
+    decision[n_prompt:n_prompt + n_sup] = torch.tensor([int(a < cut) for a, _ in suffix_enc["offset_mapping"][:n_sup]])
+    out["decision_mask"] = decision
     return out
+
+
+def model_inputs(batch: dict) -> dict:
+    """The batch without its training targets (labels, decision mask): what the model takes."""
+    return {k: v for k, v in batch.items() if k not in _LOSS_KEYS}
 
 
 def image_inputs(processor, images: Sequence[Any], expect_grid: "torch.Tensor | None" = None) -> dict:

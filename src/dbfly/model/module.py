@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from ..prompting import parse_answer
+from .encoding import model_inputs
 from ..variants import Variant
 
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
@@ -47,15 +48,34 @@ def answer_window(labels: torch.Tensor) -> int:
     return int(labels.shape[1] - supervised[0, 0])
 
 
-def answer_loss(model, batch: dict) -> torch.Tensor:
+def answer_loss(model, batch: dict, decision_weight: float = 1.0, parts: dict | None = None) -> torch.Tensor:
     """Eq. 13 over the supervised tokens, with the LM head applied only to the answer window
-    (the prompt's ~80% of positions carry no loss, so their logits are never computed)."""
+    (the prompt's ~80% of positions carry no loss, so their logits are never computed).
+
+    `decision_weight` != 1 weighs the tokens of the answer's decision part (the fields before
+    the waypoints, ``batch["decision_mask"]``) that much against the waypoint and end tokens:
+    sum(w * nll) / sum(w). 1 is the paper's plain mean. `parts`: filled with the detached
+    mean token loss of each part ("decision", "waypoints"), for logging."""
     labels = batch["labels"]
     k = answer_window(labels)
-    logits = model(**{n: v for n, v in batch.items() if n != "labels"}, logits_to_keep=k).logits
+    logits = model(**model_inputs(batch), logits_to_keep=k).logits
     # logits at window position j predict the token at j+1 (teacher forcing)
-    return torch.nn.functional.cross_entropy(logits[:, :-1].flatten(0, 1).float(),
-                                             labels[:, labels.shape[1] - k + 1:].flatten(), ignore_index=-100)
+    flat_logits, target = logits[:, :-1].flatten(0, 1).float(), labels[:, labels.shape[1] - k + 1:].flatten()
+    weighted = decision_weight != 1.0
+    if not weighted and parts is None:
+        return torch.nn.functional.cross_entropy(flat_logits, target, ignore_index=-100)
+    if "decision_mask" not in batch:
+        raise ValueError("a decision weight or part losses need the batch's decision_mask (encode_example, train=True)")
+    nll = torch.nn.functional.cross_entropy(flat_logits, target, ignore_index=-100, reduction="none")
+    sup = target != -100
+    dec = batch["decision_mask"][:, labels.shape[1] - k + 1:].flatten().bool() & sup
+    if parts is not None:
+        for name, m in (("decision", dec), ("waypoints", sup & ~dec)):
+            parts[name] = nll.detach()[m].mean() if m.any() else torch.tensor(float("nan"))
+    if not weighted:
+        return torch.nn.functional.cross_entropy(flat_logits, target, ignore_index=-100)
+    w = torch.where(dec, float(decision_weight), 1.0) * sup
+    return (nll * w).sum() / w.sum()
 
 
 def warmup_cosine(step: int, total: int, warmup: int) -> float:
@@ -69,8 +89,11 @@ def warmup_cosine(step: int, total: int, warmup: int) -> float:
 class DBFlyModule(L.LightningModule):
     def __init__(self, model, processor, variant: Variant, lr: float = 1e-4, weight_decay: float = 0.0,
                  warmup_ratio: float = 0.1, betas: tuple[float, float] = (0.9, 0.999),
-                 activation_checkpointing: bool = False):
+                 activation_checkpointing: bool = False, decision_weight: float = 1.0):
         super().__init__()
+        if not decision_weight > 0:
+            raise ValueError(f"decision_weight must be > 0 (1 = the paper's plain loss), got {decision_weight}")
+        self.decision_weight = float(decision_weight)
         self.model, self.processor, self.variant = model, processor, variant
         self.lr, self.weight_decay, self.warmup_ratio, self.betas = float(lr), float(weight_decay), float(warmup_ratio), betas
         if activation_checkpointing:
@@ -85,23 +108,27 @@ class DBFlyModule(L.LightningModule):
         self.model.train()  # validation switched it to eval
 
     def forward(self, **batch):
-        return self.model(**batch)
+        return self.model(**model_inputs(batch))
 
     def training_step(self, batch, batch_idx):
-        loss = self.answer_loss(batch)
+        parts: dict = {}
+        loss = answer_loss(self.model, batch, self.decision_weight, parts)
         if not torch.isfinite(loss):
             raise NonFiniteLossError(f"loss is {loss.item()} at global step {self.global_step} (batch {batch_idx}); "
                                      "training stopped")
         n_tok = int((batch["labels"] != -100).sum())
-        self.log("train/loss", loss, prog_bar=True, batch_size=batch["input_ids"].shape[0])
+        bs = batch["input_ids"].shape[0]
+        self.log("train/loss", loss, prog_bar=True, batch_size=bs)
+        for name, v in parts.items():  # the token loss of each answer part, whatever the weight
+            self.log(f"train/loss_{name}", v, batch_size=bs)
         self.log("train/supervised_tokens", float(n_tok), reduce_fx="sum", batch_size=batch["input_ids"].shape[0])
         return loss
 
     def answer_loss(self, batch) -> torch.Tensor:
-        return answer_loss(self.model, batch)
+        return answer_loss(self.model, batch, self.decision_weight)
 
     def validation_step(self, batch, batch_idx):
-        out = self.model(**batch)
+        out = self.model(**model_inputs(batch), labels=batch["labels"])  # val/loss: the plain eq. 13 mean
         bs = batch["input_ids"].shape[0]
         self.log("val/loss", out.loss, prog_bar=True, batch_size=bs, sync_dist=True)
         for k, v in self.field_scores(out.logits, batch["labels"]).items():
