@@ -243,7 +243,8 @@ def test_training_and_policy_prompts_are_identical(tiny_bench, tiny_dir):
 def test_dbfly_train_cli_end_to_end(tiny_bench, tmp_path):
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}", "tracking=none",
                         f"paths.cache_dir={tmp_path / 'cache'}", "train.max_train_samples=16", "+trainer.max_steps=3",
-                        "train.batch_size=4", "train.eval_splits=test", "eval.max_steps=2", "eval.rerun=first:1",
+                        "train.batch_size=4", "trainer.log_every_n_steps=1", "train.eval_splits=test", "eval.max_steps=2",
+                        "eval.rerun=first:1",
                         "eval.progress=false", "trainer.enable_progress_bar=false", f"hydra.run.dir={tmp_path / 'run'}"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
@@ -255,6 +256,12 @@ def test_dbfly_train_cli_end_to_end(tiny_bench, tmp_path):
     assert all(r["steps"] <= 2 for r in recs)
     summary = json.loads((run / "train_summary.json").read_text())
     assert summary["global_step"] == 3 and summary["policy_stats"]["decisions"] == sum(r["steps"] for r in recs)
+    # the tiny model's decision weight reaches the module, and both answer parts' losses are logged
+    import yaml
+
+    assert yaml.safe_load((run / "logs" / "version_0" / "hparams.yaml").read_text())["decision_weight"] == 5.0
+    header = (run / "logs" / "version_0" / "metrics.csv").read_text().splitlines()[0].split(",")
+    assert {"train/loss_decision", "train/loss_waypoints"} <= set(header)
 
 
 def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
