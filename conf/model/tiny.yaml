@@ -28,3 +28,4 @@ train:
   num_workers: 0  # the views are prefetched and the text encodings cached: a loader worker would only compete for the 2 cores
   prefetch_workers: 2  # render every training view up front on both cores
   warmup_ratio: 0.05
+  decision_weight: 5.0  # the 4 decision tokens weigh 5x the ~45 waypoint-number tokens: without it, most runs never learn to stop
