@@ -63,7 +63,7 @@ def test_model_and_trainer_groups_compose():
     assert cfg.model.finetune == "lora" and cfg.model.lora.r == 8 and cfg.model.lora.alpha == 16
     assert cfg.train.lr == 1e-4 and cfg.train.accumulate_grad_batches == 16 and cfg.train.batch_size == 1
     assert cfg.train.max_epochs == 2 and cfg.train.warmup_ratio == 0.1
-    assert cfg.train.decision_weight == 1.0  # the paper's plain eq. 12 loss
+    assert cfg.train.decision_weight == 1.0  # the paper's plain eq. 13 loss
     assert compose_train([]).train.decision_weight == 5.0  # the tiny model's decision-weighted loss
     assert cfg.trainer.precision == "bf16-mixed" and "FSDP" in cfg.trainer.strategy._target_
     assert compose_train(["trainer=ddp"]).trainer.strategy == "ddp"

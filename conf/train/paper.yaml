@@ -12,7 +12,7 @@ max_val_samples: 64
 num_workers: 0
 prefetch_workers: 0  # >0: load every training view into memory up front with that many processes (CPU-sized runs)
 activation_checkpointing: false
-decision_weight: 1.0  # weight of the answer's decision tokens (before the waypoints) in the loss; 1 = eq. 12's plain mean
+decision_weight: 1.0  # weight of the answer's decision tokens (before the waypoints) in the loss; 1 = eq. 13's plain mean
 max_length: null
 resume: null  # a Lightning checkpoint (adapter + optimizer state) to resume from
 eval_after: true  # closed-loop evaluation on the test splits after training
