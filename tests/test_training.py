@@ -100,7 +100,6 @@ def test_answer_window_loss_equals_the_full_sequence_loss(tiny_bench, tiny_dir):
     assert torch.allclose(g_win, g_full, rtol=1e-4, atol=1e-7)
 
 
-
 def test_decision_mask_covers_exactly_the_fields_before_the_waypoints(tiny_bench, tiny_dir):
     """The decision part of each encoded answer decodes to the answer's text up to the
     waypoints key, for a variant with all fields and for the waypoints-only one."""
@@ -149,6 +148,7 @@ def test_decision_weight_reweighs_the_token_losses(tiny_bench, tiny_dir):
         DBFlyModule(model, proc, get_variant("full"), decision_weight=0.0)
     with pytest.raises(ValueError, match="decision_mask"):
         answer_loss(model, {k: v for k, v in batch.items() if k != "decision_mask"}, decision_weight=2.0)
+
 
 def test_lora_adapts_only_language_projections(tiny_dir):
     model, _ = fresh(tiny_dir, "lora")
@@ -290,7 +290,8 @@ def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
     dm = datamodule(tiny_bench, "full", proc, n=2, batch_size=2)
     batch = next(iter(dm.train_dataloader()))
     with torch.no_grad():
-        torch.testing.assert_close(with_adapter(**model_inputs(batch)).logits, m_merged(**model_inputs(batch)).logits, atol=1e-4, rtol=1e-4)
+        inputs = model_inputs(batch)
+        torch.testing.assert_close(with_adapter(**inputs).logits, m_merged(**inputs).logits, atol=1e-4, rtol=1e-4)
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "policy=vlm", f"model.path={merged}", "deliberation=release",
                         "data.split=test", f"data.root={tiny_bench}", "eval.max_steps=1", "eval.rerun=none",
                         "eval.progress=false", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True)

@@ -120,7 +120,8 @@ def bench_model(steps: int = 30, batch_size: int = 8, decisions: int = 16, model
             paths["words"] = ensure_tiny_model(cache, seed=0, image_size=IMAGE_SIZE, pretokenize="words")
         out["input_pipeline"] = _input_pipeline(paths["default"], root)
         setups = {k: _setup(p, root, batch_size, steps * batch_size) for k, p in paths.items()}
-        runs = {"default": ("default", answer_loss), "full_logits": ("default", lambda m, b: m(**model_inputs(b), labels=b["labels"]).loss)}
+        runs = {"default": ("default", answer_loss),
+                "full_logits": ("default", lambda m, b: m(**model_inputs(b), labels=b["labels"]).loss)}
         if "words" in setups:
             runs["words_tokenizer"] = ("words", answer_loss)
         opts = {k: torch.optim.AdamW(setups[k][0].parameters(), lr=1e-3) for k in setups}

@@ -10,8 +10,8 @@ import numpy as np
 import torch
 
 from ..prompting import parse_answer
-from .encoding import model_inputs
 from ..variants import Variant
+from .encoding import model_inputs
 
 LORA_TARGETS = ("q_proj", "k_proj", "v_proj", "o_proj", "gate_proj", "up_proj", "down_proj")
 
@@ -61,9 +61,8 @@ def answer_loss(model, batch: dict, decision_weight: float = 1.0, parts: dict | 
     logits = model(**model_inputs(batch), logits_to_keep=k).logits
     # logits at window position j predict the token at j+1 (teacher forcing)
     flat_logits, target = logits[:, :-1].flatten(0, 1).float(), labels[:, labels.shape[1] - k + 1:].flatten()
-    weighted = decision_weight != 1.0
-    if not weighted and parts is None:
-        return torch.nn.functional.cross_entropy(flat_logits, target, ignore_index=-100)
+    if decision_weight == 1.0 and parts is None:
+        return torch.nn.functional.cross_entropy(flat_logits, target, ignore_index=-100)  # the plain mean
     if "decision_mask" not in batch:
         raise ValueError("a decision weight or part losses need the batch's decision_mask (encode_example, train=True)")
     nll = torch.nn.functional.cross_entropy(flat_logits, target, ignore_index=-100, reduction="none")
@@ -72,8 +71,6 @@ def answer_loss(model, batch: dict, decision_weight: float = 1.0, parts: dict | 
     if parts is not None:
         for name, m in (("decision", dec), ("waypoints", sup & ~dec)):
             parts[name] = nll.detach()[m].mean() if m.any() else torch.tensor(float("nan"))
-    if not weighted:
-        return torch.nn.functional.cross_entropy(flat_logits, target, ignore_index=-100)
     w = torch.where(dec, float(decision_weight), 1.0) * sup
     return (nll * w).sum() / w.sum()
 
