@@ -19,3 +19,11 @@ eval_after: true  # closed-loop evaluation on the test splits after training
 eval_splits: all
 enabled: true  # false: evaluate the base model without training (zero-shot rows)
 val_closed_loop: false  # also fly the held-out validation episodes of train (val_SR: the search objective)
+# DAgger (Ross et al. 2011; not in the paper's recipe): after training, each round flies the
+# policy on train episodes, relabels the visited states with the expert and trains on the
+# aggregate (expert samples + every round's relabelled states). README "Training options".
+dagger_rounds: 0  # 0: off
+dagger_episodes: 64  # train episodes flown per round (never the held-out validation ones)
+dagger_states_per_episode: 8  # relabelled states per flown episode, spread evenly (null: all)
+dagger_epochs: 1  # passes over the aggregate per round (a fresh fit: own warmup + cosine)
+dagger_max_samples: null  # cap on the relabelled samples of all rounds together (null: none)

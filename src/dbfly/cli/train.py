@@ -46,7 +46,8 @@ def optuna_pruning_callback():
 
 
 def train_variant(cfg: DictConfig, out: Path, logger=None):
-    """Fine-tune the configured model on the variant's samples; returns (model, processor, summary)."""
+    """Fine-tune the configured model on the variant's samples; returns (module, processor,
+    datamodule, summary). The weights are exported by the caller (after any DAgger rounds)."""
     import lightning as L
     from hydra.utils import instantiate
     from lightning.pytorch.callbacks import ModelCheckpoint
@@ -85,31 +86,40 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
         "samples": len(labels), "excluded": dm.report["excluded"], "labels_kept": label_counts(labels, labels.kept),
         "sampling": dm.report["sampling"]}})
     trainer.fit(module, datamodule=dm, ckpt_path=t.resume)
-    weights = export_weights(module, processor, out, cfg.model.finetune)
-    summary = {"variant": variant.name, "weights": str(weights), "data": dm.report,
+    summary = {"variant": variant.name, "data": dm.report,
                "train_loss": float(trainer.callback_metrics.get("train/loss", float("nan"))),
                "val": {k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("val/")},
                "global_step": int(trainer.global_step)}
-    return module.model, processor, summary
+    return module, processor, dm, summary
 
 
 def job_policy(cfg: DictConfig, out: Path, summary: dict, logger=None):
     """The job's policy: a baseline (no training), the base VLM (zero-shot), or a trained variant."""
+    from ..model.dagger import dagger_settings
     from ..model.factory import vlm_policy
+    from ..variants import variant_from_config
     from .eval import build_policy
 
+    dagger = dagger_settings(cfg.train)  # checked before any training
+    if dagger.rounds and (cfg.policy.name != "vlm" or not cfg.train.enabled):
+        raise SystemExit("dbfly-train: train.dagger_rounds needs a trained VLM policy (policy=vlm, train.enabled=true)")
     if cfg.policy.name != "vlm":
         summary["trained"] = False
         return build_policy(cfg)
     if not cfg.train.enabled:
         summary["trained"] = False  # zero-shot: the base model (+ policy.adapter if given)
         return vlm_policy(cfg)
-    model, processor, s = train_variant(cfg, out, logger)
+    module, processor, dm, s = train_variant(cfg, out, logger)
+    # the policy that evaluation flies; DAgger flies it too, and it sees the later rounds' weights
+    policy = vlm_policy(cfg, module.model, processor, variant_from_config(cfg.variant))
+    if dagger.rounds:
+        from .train_dagger import run_dagger
+
+        s["dagger"] = run_dagger(cfg, out, policy, module, dm, dagger, logger)
+    s["weights"] = str(export_weights(module, processor, out, cfg.model.finetune))
     summary.update(s, trained=True)
     write_json(out / "train_summary.json", summary)
-    from ..variants import variant_from_config
-
-    return vlm_policy(cfg, model, processor, variant_from_config(cfg.variant))
+    return policy
 
 
 def check_ddp_launch(cfg: DictConfig) -> None:

@@ -53,16 +53,23 @@ def build_samples(episodes: Sequence, variant: "str | Variant | None" = None, pr
     var = get_variant(variant)
     labels = labels if labels is not None else label_episodes(episodes, preset, var, overrides)
     selection = select_samples(labels, var, seed=seed)
+    samples = samples_at(labels, selection.indices, episodes, var, decimals)
+    return SampleSet(samples, labels, selection, var, exclusion_counts(labels))
+
+
+def samples_at(labels: Labels, rows, episodes: Sequence, variant: Variant, decimals: int = 4) -> list[Sample]:
+    """The samples of some label rows (no exclusion, no rebalancing): the variant's answer JSON
+    and its prompt inputs. One serialisation for the expert set and for DAgger's relabelled states."""
     dirs, corr, acts, diags = (labels.names(c) for c in ("target_direction", "corridor_state", "action", "diagnosis"))
     samples = []
-    for i in selection.indices.tolist():
+    for i in np.asarray(rows, dtype=np.int64).tolist():
         e = int(labels.episode_index[i])
         ep = episodes[e]
-        answer = serialize_answer(dirs[i], diags[i], acts[i], bool(labels.stop[i]), labels.waypoints_body[i], var,
+        answer = serialize_answer(dirs[i], diags[i], acts[i], bool(labels.stop[i]), labels.waypoints_body[i], variant,
                                   decimals=decimals)
         samples.append(Sample(e, ep.id, int(labels.t[i]), ep.instruction, ep.prior,
-                              corr[i] if var.corridor else None, answer))
-    return SampleSet(samples, labels, selection, var, exclusion_counts(labels))
+                              corr[i] if variant.corridor else None, answer))
+    return samples
 
 
 def label_counts(labels: Labels, mask: np.ndarray | None = None) -> dict[str, dict[str, int]]:

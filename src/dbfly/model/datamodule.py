@@ -62,6 +62,19 @@ class SampleDataset(Dataset):
             self._cache[key] = ims
         return ims
 
+    def extended(self, samples: Sequence[Sample], episodes: Sequence) -> "SampleDataset":
+        """A dataset of ``samples`` over ``episodes`` that start with this one's (DAgger's
+        aggregate): it shares the caches, whose keys (episode index, t) and sample positions
+        stay valid for that common prefix."""
+        n, m = len(self.samples), len(self.episodes)
+        same_episodes = len(episodes) >= m and all(a is b for a, b in zip(episodes, self.episodes))
+        if not same_episodes or list(samples[:n]) != self.samples:
+            raise ValueError("an extended dataset must start with this dataset's samples and episodes")
+        ds = SampleDataset(samples, episodes, self.processor, self.variant, self.image_size, self.max_length,
+                           cache_images=self._cache is not None, cache_text=self._text is not None)
+        ds._cache, ds._text = self._cache, self._text
+        return ds
+
     def prefetch(self, workers: int = 1) -> dict:
         """Load every sample's views into the cache (`workers` forked processes; one process
         where fork is unavailable); returns counts, seconds and the processes used, for the
