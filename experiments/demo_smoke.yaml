@@ -12,6 +12,15 @@ eval:
   rerun: first:1
 trainer:
   max_steps: 4
+model:
+  pretrain:  # a few worlds: the smoke path builds (and locks) a base of its own
+    worlds: 2
+    poses_per_world: 5
+    questions_per_view: 2
+    heldout_worlds: 1
+    heldout_questions: 8
+    epochs: 1
+    batch_size: 4
 hydra:
   sweeper:
     params:

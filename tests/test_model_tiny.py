@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from dbfly.model.encoding import IGNORE_INDEX, Collator, encode_example, model_inputs
 from dbfly.model.loading import (ModelDirError, load_model_and_processor, resize_views, resolve_dtype,
                                  visual_tokens_per_image)
-from dbfly.model.tiny import (QWEN_SPECIAL_TOKENS, STAMP_FILE, build_tiny_model, ensure_tiny_model, read_stamp,
+from dbfly.model.tiny import (QWEN_SPECIAL_TOKENS, STAMP_FILE, TINY_DEFAULTS, build_tiny_model, ensure_tiny_model, read_stamp,
                               tiny_settings)
 from dbfly.prompting import build_messages, serialize_answer, system_prompt, user_prompt
 from dbfly.variants import VARIANTS
@@ -82,7 +82,7 @@ def test_model_dir_and_stamp(tiny_dir, model, processor):
     tok = processor.tokenizer
     assert cfg.tie_word_embeddings
     assert model.lm_head.weight.data_ptr() == model.model.language_model.embed_tokens.weight.data_ptr()
-    assert cfg.text_config.vocab_size == len(tok) == 2048
+    assert cfg.text_config.vocab_size == len(tok) == TINY_DEFAULTS["vocab_size"] == 3072
     ids = [tok.convert_tokens_to_ids(t) for t in QWEN_SPECIAL_TOKENS]
     assert ids == list(range(ids[0], ids[0] + len(ids))) and all(t in tok.all_special_tokens for t in QWEN_SPECIAL_TOKENS)
     assert cfg.image_token_id == tok.convert_tokens_to_ids("<|image_pad|>")
@@ -105,10 +105,13 @@ def test_from_pretrained_round_trip_identical_logits(tiny_dir, model, processor,
     batch = _unbatch(ex)
     with torch.no_grad():
         ref = model(**batch).logits
-    # init with the seed -> same weights as saved
+    from dbfly.model.tiny import lowpass_patch_init
+
+    # init with the seed (HF's init, then the low-pass patch filters drawn next) -> same weights as saved
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)
         fresh = Qwen3VLForConditionalGeneration(AutoConfig.from_pretrained(tiny_dir, local_files_only=True)).eval()
+        lowpass_patch_init(fresh.model.visual.patch_embed.proj.weight, 0.1)
     # save -> load again
     model.save_pretrained(tmp_path / "again")
     again = type(model).from_pretrained(tmp_path / "again", local_files_only=True).eval()

@@ -1,7 +1,7 @@
 # @package _global_
-# A tiny Qwen3-VL-architecture model built locally (random init, byte-level BPE tokenizer on the
-# prompt/answer corpus), loaded with from_pretrained like a real checkpoint. It has no
-# pretrained weights, so it is fully fine-tuned with a CPU-sized schedule.
+# A tiny Qwen3-VL-architecture model built locally (byte-level BPE tokenizer on the prompt/answer
+# corpus), pretrained on grounding / VQA renders (model.pretrain), loaded with from_pretrained like
+# a real checkpoint, and fully fine-tuned with a CPU-sized schedule.
 model:
   name: tiny
   path: null  # null: build once into ${paths.cache_dir}/tiny-qwen3vl-<hash>
@@ -19,6 +19,26 @@ model:
   finetune: full
   decoding: constrained  # a minutes-old model from scratch emits invalid JSON often; free decoding: policy.decoding=free
   lora: {r: 8, alpha: 16, dropout: 0.0}
+  # The pretraining stage that stands in for a VLM's (dbfly.model.pretrain): grounding / VQA on
+  # renders of worlds from a seed space disjoint from every benchmark scene, built once into
+  # the cache (hash of these settings) and loaded with from_pretrained. enabled=false: random init.
+  pretrain:
+    enabled: true
+    seed: 0
+    vocabulary: open  # open: every category and style (incl. the benchmark's unseen ones, never its scenes) | closed
+    unseen_categories: ${oc.select:benchmark.unseen_categories,[]}  # left out when closed
+    unseen_style: ${oc.select:benchmark.unseen_style,null}
+    worlds: 120
+    poses_per_world: 40
+    questions_per_view: 3
+    heldout_worlds: 12
+    heldout_questions: 360
+    epochs: 2
+    batch_size: 16
+    lr: 3.0e-3
+    warmup_ratio: 0.05
+    weight_decay: 0.0
+    workers: 2
 train:
   lr: 3.0e-3
   batch_size: 8

@@ -3,6 +3,7 @@
     dbfly-train variant=full data.root=DIR                      # tiny model on CPU
     dbfly-train variant=wo_corr model=qwen3vl_8b model.path=CKPT trainer=gpu data=uav_vln_fov data.root=DATA
     dbfly-train merge model=qwen3vl_8b model.path=CKPT +adapter=RUN/adapter +out=MERGED
+    dbfly-train pretrain                                        # build the tiny model's pretrained base once
 """
 from __future__ import annotations
 
@@ -204,13 +205,15 @@ def cmd_merge(cfg: DictConfig) -> Path:
 
 
 def task(cfg: DictConfig):
-    return {"train": cmd_train, "merge": cmd_merge}[cfg.command](cfg)
+    from .pretrain import cmd_pretrain
+
+    return {"train": cmd_train, "merge": cmd_merge, "pretrain": cmd_pretrain}[cfg.command](cfg)
 
 
 def main() -> None:
     args = sys.argv[1:]
     cmd = "train"
-    if args and args[0] in ("train", "merge"):
+    if args and args[0] in ("train", "merge", "pretrain"):
         cmd = args.pop(0)
     run_hydra(task, args, "dbfly-train", [f"command={cmd}"], config_name="train_app")
 

@@ -17,6 +17,15 @@ def model_path(cfg: DictConfig) -> Path:
     from omegaconf import OmegaConf
 
     size = OmegaConf.to_container(cfg.model.size, resolve=True) if cfg.model.get("size") else {}
+    pre = cfg.model.get("pretrain")
+    if pre is not None and pre.get("enabled", False):  # the pretrained base (grounding / VQA stage), built once
+        import logging
+
+        from .pretrain import ensure_pretrained_tiny
+
+        settings = {k: v for k, v in OmegaConf.to_container(pre, resolve=True).items() if k != "enabled"}
+        return ensure_pretrained_tiny(cfg.paths.cache_dir, int(cfg.model.image_size), {"seed": int(cfg.model.seed), **size},
+                                      settings, log=logging.getLogger("dbfly.pretrain").info)
     return ensure_tiny_model(cfg.paths.cache_dir, seed=int(cfg.model.seed), image_size=int(cfg.model.image_size), **size)
 
 

@@ -31,6 +31,7 @@ What is in it
 from __future__ import annotations
 
 import hashlib
+import math
 import json
 import os
 import shutil
@@ -58,7 +59,7 @@ QWEN_SPECIAL_TOKENS: tuple[str, ...] = (
 
 TINY_DEFAULTS: dict[str, Any] = {
     # tokenizer: total size including the 14 special tokens
-    "vocab_size": 2048,
+    "vocab_size": 3072,  # with the pretraining texts in the corpus, 2048 merges left the prompt at ~90 tokens (3072: ~40)
     "corpus_answers": 3000,
     "pretokenize": "phrases",  # phrases: merges may span words (short fixed prompts) | words: Qwen's regex
     # text model
@@ -79,6 +80,11 @@ TINY_DEFAULTS: dict[str, Any] = {
     "vision_intermediate_size": 64,
     "deepstack_visual_indexes": [0, 1],  # vision layers < depth, count <= text layers
     "num_position_embeddings": 64,  # learned 8x8 position grid (interpolated per image)
+    # patch embedding init: "lowpass" (mixes of the patch's mean colour, plus a small random
+    # part) or "random" (HF's). Random filters see mostly ground texture: a 10 px red
+    # square is then not learnt in 400 steps, with lowpass it is (reports/benchmarks/issue12_learner.md).
+    "patch_init": "lowpass",
+    "patch_init_residual": 0.1,  # weight of the random filters kept beside the low-pass ones
 }
 
 # Qwen2-VL's pre-tokenizer regex, with numbers (sign, digits, decimals) kept whole, and "-"
@@ -181,6 +187,8 @@ def tiny_settings(seed: int = 0, image_size: int = 64, **size_overrides) -> dict
                          f"at most num_hidden_layers={s['num_hidden_layers']} of them")
     if int(round(s["num_position_embeddings"] ** 0.5)) ** 2 != s["num_position_embeddings"]:
         raise ValueError("num_position_embeddings must be a square")
+    if s["patch_init"] not in ("lowpass", "random"):
+        raise ValueError(f"patch_init must be 'lowpass' or 'random', got {s['patch_init']!r}")
     if s["pretokenize"] not in PRETOKENIZERS:
         raise ValueError(f"pretokenize must be one of {sorted(PRETOKENIZERS)}, got {s['pretokenize']!r}")
     if s["vocab_size"] < 256 + len(QWEN_SPECIAL_TOKENS) + 64:
@@ -226,8 +234,9 @@ def _random_waypoints(rng: np.random.Generator) -> np.ndarray:
 
 def build_corpus(seed: int = 0, n_answers: int = 3000) -> list[str]:
     """Training texts: every variant's system prompt, user prompts (all priors x corridor
-    states over templated instructions) and `n_answers` serialized answers (random valid
-    fields, random waypoints, 4 decimals). Deterministic in `seed`."""
+    states over templated instructions), the pretraining stage's questions and answers, and
+    `n_answers` serialized answers (random valid fields, random waypoints, 4 decimals).
+    Deterministic in `seed`."""
     from dbfly.policy.decision import ACTIONS, CORRIDOR_STATES, DIAGNOSES, DIRECTIONS
     from dbfly.prompting import serialize_answer, system_prompt, user_prompt
     from dbfly.sim.world import COLOURS, OBJECT_CATEGORIES
@@ -249,6 +258,9 @@ def build_corpus(seed: int = 0, n_answers: int = 3000) -> list[str]:
         prior = DIRECTIONS[k % len(DIRECTIONS)]
         corr = CORRIDOR_STATES[(k // len(DIRECTIONS)) % len(CORRIDOR_STATES)]
         out.append(user_prompt(ins, prior, corr, v))
+    from .pretrain_data import corpus_texts
+
+    out += corpus_texts(seed, n=300)  # the pretraining questions and answers (few: the prompts keep their long merges)
     for _ in range(n_answers):
         v = variants[rng.integers(len(variants))]
         out.append(serialize_answer(
@@ -344,6 +356,20 @@ def build_config(settings: dict, tokenizer):
     )
 
 
+def lowpass_patch_init(weight, residual: float = 0.1) -> None:
+    """Colour-mean patch filters, the low-frequency filters a trained vision encoder's first
+    layer is dominated by: each output channel is a random mix of the patch's mean colour
+    channels (unit-order features for a uniform patch), plus `residual` x the random init.
+    Why: with random filters a patch token is dominated by ground texture, and colour (what
+    names the target) is learnt slowly."""
+    import torch
+
+    n = weight.shape[2] * weight.shape[3] * weight.shape[4]
+    with torch.no_grad():
+        mix = torch.randn(weight.shape[0], weight.shape[1])
+        weight.copy_(mix[:, :, None, None, None].expand_as(weight) * (4.0 / n) + residual * weight)
+
+
 def build_tiny_model(out_dir: "str | os.PathLike", seed: int = 0, image_size: int = 64, **size_overrides) -> Path:
     """Build the tiny model, tokenizer and processor and save them into `out_dir`.
 
@@ -368,6 +394,8 @@ def build_tiny_model(out_dir: "str | os.PathLike", seed: int = 0, image_size: in
     with torch.random.fork_rng(devices=[]):  # leave the caller's global RNG state alone
         torch.manual_seed(settings["seed"])
         model = Qwen3VLForConditionalGeneration(config)
+        if settings["patch_init"] == "lowpass":
+            lowpass_patch_init(model.model.visual.patch_embed.proj.weight, float(settings["patch_init_residual"]))
     model = model.to(torch.float32).eval()
     model.generation_config = GenerationConfig(
         bos_token_id=tid("<|endoftext|>"), eos_token_id=[tid("<|im_end|>"), tid("<|endoftext|>")],

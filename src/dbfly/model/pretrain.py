@@ -1,0 +1,316 @@
+"""The tiny model's pretraining stage: grounding / VQA on procedural renders
+(:mod:`dbfly.model.pretrain_data`), built once into the cache and loaded with
+``from_pretrained`` like a real pretrained checkpoint.
+
+:func:`ensure_pretrained_tiny` builds the random-init tiny model (:mod:`dbfly.model.tiny`),
+trains it on the questions with the same chat template, processor, tokenizer and answer-only
+loss as fine-tuning (eq. 13's masked mean, plain), measures its held-out grounding accuracy
+on renders of other worlds, and saves it into ``<cache>/tiny-qwen3vl-<tiny hash>-pre-<hash>``
+with ``pretrain_report.json``. The hash covers the tiny model's settings and every pretraining
+setting, so a change rebuilds and an unchanged setting reuses. Deterministic: the same
+settings and thread count give byte-identical weights.
+"""
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from collections import Counter, defaultdict
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from .pretrain_data import KIND_SHARES, QUESTION_KINDS, check_shares, make_world_samples, pretrain_messages, vocabulary
+
+__all__ = ["PRETRAIN_DEFAULTS", "pretrain_settings", "pretrain_hash", "generate_vqa", "VQADataset", "pretrain_model",
+           "grounding_accuracy", "ensure_pretrained_tiny", "REPORT_FILE"]
+
+FORMAT_VERSION = 1
+REPORT_FILE = "pretrain_report.json"
+PRETRAIN_DEFAULTS: dict = {
+    "seed": 0,
+    "vocabulary": "open",  # open: every category and style of the simulator | closed: without the benchmark's unseen ones
+    "unseen_categories": [],  # closed vocabulary: left out (the benchmark config's unseen_categories)
+    "unseen_style": None,
+    "worlds": 160,
+    "poses_per_world": 40,
+    "questions_per_view": 3,
+    "heldout_worlds": 12,
+    "heldout_questions": 360,
+    "epochs": 2,
+    "batch_size": 16,
+    "lr": 3.0e-3,
+    "warmup_ratio": 0.05,
+    "weight_decay": 0.0,
+    "workers": 2,  # processes rendering the worlds
+    "kinds": dict(KIND_SHARES),  # share of each question kind
+}
+
+
+def pretrain_settings(**overrides) -> dict:
+    unknown = sorted(set(overrides) - set(PRETRAIN_DEFAULTS))
+    if unknown:
+        raise ValueError(f"unknown pretrain settings {unknown}; known: {sorted(PRETRAIN_DEFAULTS)}")
+    s = {**PRETRAIN_DEFAULTS, **overrides}
+    s["unseen_categories"] = sorted(s["unseen_categories"] or [])
+    s["kinds"] = check_shares(dict(s["kinds"]))
+    for k in ("worlds", "poses_per_world", "questions_per_view", "heldout_worlds", "epochs", "batch_size", "workers"):
+        if not isinstance(s[k], int) or isinstance(s[k], bool) or s[k] < (0 if k == "heldout_worlds" else 1):
+            raise ValueError(f"model.pretrain.{k} must be an integer >= {0 if k == 'heldout_worlds' else 1}, got {s[k]!r}")
+    if not s["lr"] > 0:
+        raise ValueError(f"model.pretrain.lr must be > 0, got {s['lr']!r}")
+    vocabulary(s["vocabulary"], s["unseen_categories"], s["unseen_style"])  # validates
+    return s
+
+
+def pretrain_hash(tiny_digest: str, settings: dict) -> str:
+    """12 hex of the tiny model's hash, the pretraining settings that shape the weights and the format."""
+    shaping = {k: v for k, v in settings.items() if k != "workers"}  # the process count does not change the data
+    if shaping["vocabulary"] == "open":  # the unseen lists only matter for a closed vocabulary
+        shaping.pop("unseen_categories"), shaping.pop("unseen_style")
+    payload = {"tiny": tiny_digest, "settings": shaping, "format": FORMAT_VERSION}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
+
+
+# ----------------------------------------------------------------------------- data
+
+_GEN: dict = {}
+
+
+def _world_job(index: int):
+    g = _GEN
+    return index, make_world_samples(g["seed"], index, g["heldout"], g["categories"], g["styles"], g["poses"],
+                                     g["questions"], g["image_size"], g["kinds"])
+
+
+def generate_vqa(settings: dict, image_size: int, heldout: bool = False) -> tuple[list, list, dict]:
+    """(views, samples, counts) over the training worlds (or the held-out ones). Worlds are
+    rendered in `workers` forked processes; the order of the result is the world order."""
+    cats, styles = vocabulary(settings["vocabulary"], settings["unseen_categories"], settings["unseen_style"])
+    n = settings["heldout_worlds"] if heldout else settings["worlds"]
+    _GEN.update(seed=settings["seed"], heldout=heldout, categories=cats, styles=styles, poses=settings["poses_per_world"],
+                questions=settings["questions_per_view"], image_size=int(image_size), kinds=settings["kinds"])
+    try:
+        if settings["workers"] > 1 and n > 1 and sys.platform == "linux":
+            import multiprocessing as mp
+
+            with mp.get_context("fork").Pool(settings["workers"]) as pool:
+                results = dict(pool.imap_unordered(_world_job, range(n), chunksize=2))
+        else:
+            results = dict(_world_job(i) for i in range(n))
+    finally:
+        _GEN.clear()
+    views, samples, counts = [], [], Counter()
+    for i in range(n):
+        v, ss, c = results[i]
+        base = len(views)
+        views += v
+        samples += [type(s)(s.key + base, s.kind, s.subject, s.question, s.answer) for s in ss]
+        counts.update(c)
+    counts.update(worlds=n, renders=len(views), questions=len(samples))
+    return views, samples, dict(counts)
+
+
+class VQADataset(Dataset):
+    """Encodes (question chat, the render's two views, answer); text encodings are cached."""
+
+    def __init__(self, samples, views, processor):
+        self.samples, self.views, self.processor = samples, views, processor
+        self._text: dict = {}
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def __getitem__(self, i: int) -> dict:
+        from .encoding import encode_example, image_inputs
+
+        s = self.samples[i]
+        ims = list(self.views[s.key])
+        if i in self._text:
+            ex = dict(self._text[i])
+            ex.update(image_inputs(self.processor, ims, expect_grid=ex["image_grid_thw"]))
+            return ex
+        ex = encode_example(self.processor, pretrain_messages(s.question, s.answer), ims, train=True)
+        self._text[i] = {k: v for k, v in ex.items() if k != "pixel_values"}
+        return ex
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def pretrain_model(model, processor, samples, views, settings: dict, log=print) -> dict:
+    """Full training on the questions (AdamW, linear warmup + cosine, the answer-only loss);
+    returns the loss curve summary."""
+    from .encoding import Collator
+    from .module import answer_loss, warmup_cosine
+
+    ds = VQADataset(samples, views, processor)
+    gen = torch.Generator().manual_seed(int(settings["seed"]))
+    loader = DataLoader(ds, batch_size=settings["batch_size"], shuffle=True, generator=gen,
+                        collate_fn=Collator(processor.tokenizer.pad_token_id, padding_side="right"))
+    total = settings["epochs"] * len(loader)
+    warmup = int(math.ceil(settings["warmup_ratio"] * total))
+    opt = torch.optim.AdamW(model.parameters(), lr=settings["lr"], weight_decay=settings["weight_decay"])
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, warmup))
+    model.train()
+    curve, step, t0 = [], 0, time.perf_counter()
+    for epoch in range(settings["epochs"]):
+        run = 0.0
+        for k, batch in enumerate(loader):
+            loss = answer_loss(model, batch)
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"pretraining loss is {loss.item()} at step {step}")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            run += loss.item()
+            if (k + 1) % 100 == 0 or k + 1 == len(loader):
+                curve.append({"step": step, "epoch": epoch, "loss": run / ((k % 100) + 1)})
+                log(f"pretrain epoch {epoch} step {step}/{total} loss {curve[-1]['loss']:.4f} "
+                    f"({time.perf_counter() - t0:.0f} s)")
+                run = 0.0
+    model.eval()
+    return {"steps": step, "samples_seen": step * settings["batch_size"], "loss_curve": curve,
+            "final_loss": curve[-1]["loss"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
+
+
+@torch.no_grad()
+def answer_questions(model, processor, samples, views, batch_size: int = 32, max_new_tokens: int = 48) -> list[str]:
+    """Greedy answers (the policy's decoding) to the questions, batched with left padding."""
+    from .encoding import Collator, encode_example
+
+    tok = processor.tokenizer
+    collate = Collator(tok.pad_token_id, padding_side="left")
+    out: list[str] = []
+    for i in range(0, len(samples), batch_size):
+        chunk = samples[i:i + batch_size]
+        inputs = collate([encode_example(processor, pretrain_messages(s.question), list(views[s.key]), train=False)
+                          for s in chunk])
+        gen = model.generate(**inputs, max_new_tokens=max_new_tokens, do_sample=False)
+        out += [t.strip() for t in tok.batch_decode(gen[:, inputs["input_ids"].shape[1]:], skip_special_tokens=True)]
+    return out
+
+
+def _fields(kind: str, text: str) -> dict:
+    """The facts an answer states, for per-fact accuracy: the description's parts by name."""
+    if kind != "describe":
+        return {kind: text}
+    parts = [p.strip(" .") for p in text.split(";")]
+    if len(parts) != 5:
+        return {"direction": text, "where": text, "range": text, "near": text} if text != "not visible." else \
+            {k: "not visible" for k in ("direction", "where", "range", "near")}
+    return {"direction": parts[0], "where": f"{parts[1]}; {parts[2]}", "range": parts[3], "near": parts[4]}
+
+
+def grounding_accuracy(predicted: list[str], samples) -> dict:
+    """Exact-match accuracy per question kind and per fact of the description, against the
+    accuracy of always giving the kind's most common gold answer (the prior)."""
+    by_kind, prior = defaultdict(list), defaultdict(Counter)
+    facts = defaultdict(list)
+    for p, s in zip(predicted, samples):
+        by_kind[s.kind].append(p == s.answer)
+        prior[s.kind][s.answer] += 1
+        g, q = _fields(s.kind, s.answer), _fields(s.kind, p)
+        for name in g:
+            facts[name].append(q.get(name) == g[name])
+    report = {"questions": len(samples), "exact_match": float(np.mean([p == s.answer for p, s in zip(predicted, samples)]))
+              if samples else float("nan")}
+    report["by_kind"] = {k: {"n": len(v), "accuracy": float(np.mean(v)),
+                             "majority_answer_accuracy": prior[k].most_common(1)[0][1] / len(v)}
+                         for k, v in sorted(by_kind.items(), key=lambda kv: QUESTION_KINDS.index(kv[0]))}
+    report["by_fact"] = {k: {"n": len(v), "accuracy": float(np.mean(v))} for k, v in sorted(facts.items())}
+    return report
+
+
+# ----------------------------------------------------------------------------- the cached base
+
+
+@contextmanager
+def _build_lock(path: Path):
+    """One builder at a time (parallel demo jobs would otherwise both pretrain)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _valid(final: Path, digest: str) -> bool:
+    try:
+        return json.loads((final / REPORT_FILE).read_text()).get("hash") == digest
+    except (OSError, ValueError):
+        return False
+
+
+def build_pretrained_tiny(out: Path, image_size: int, tiny_kwargs: dict, settings: dict, log=print) -> dict:
+    """Build the random-init tiny model, pretrain it and save it with its report into `out`."""
+    from .loading import load_model_and_processor
+    from .tiny import build_tiny_model, read_stamp
+
+    t0 = time.perf_counter()
+    build_tiny_model(out, image_size=image_size, **tiny_kwargs)
+    tiny_digest = read_stamp(out)["hash"]
+    model, processor = load_model_and_processor(out, dtype="float32", device="cpu")
+    views, samples, counts = generate_vqa(settings, image_size)
+    hv, hs, hcounts = generate_vqa(settings, image_size, heldout=True)
+    rng = np.random.default_rng([settings["seed"], 0xE7A1])
+    hs = [hs[i] for i in sorted(rng.choice(len(hs), size=min(len(hs), settings["heldout_questions"]), replace=False))]
+    t_data = time.perf_counter() - t0
+    log(f"pretraining data: {counts} (held out: {hcounts}), {t_data:.0f} s")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(int(settings["seed"]))
+        before = grounding_accuracy(answer_questions(model, processor, hs, hv), hs)
+        fit = pretrain_model(model, processor, samples, views, settings, log=log)
+    t_eval = time.perf_counter()
+    after = grounding_accuracy(answer_questions(model, processor, hs, hv), hs)
+    model.save_pretrained(out)
+    processor.save_pretrained(out)
+    report = {"hash": pretrain_hash(tiny_digest, settings), "tiny_hash": tiny_digest, "settings": settings,
+              "format": FORMAT_VERSION, "data": counts, "heldout_data": hcounts, "kinds": Counter(s.kind for s in samples),
+              "training": fit, "heldout_before": before, "heldout": after, "threads": torch.get_num_threads(),
+              "seconds": {"data": round(t_data, 1), "train": fit["seconds"],
+                          "eval": round(time.perf_counter() - t_eval, 1), "total": round(time.perf_counter() - t0, 1)}}
+    (out / REPORT_FILE).write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    return report
+
+
+def ensure_pretrained_tiny(cache_dir, image_size: int, tiny_kwargs: dict, pretrain: dict, log=print) -> Path:
+    """``<cache>/tiny-qwen3vl-<tiny hash>-pre-<hash>``: built once (under a lock, into a temp
+    dir, then renamed) and reused while its report's hash matches the settings."""
+    from .tiny import tiny_hash, tiny_settings
+
+    settings = pretrain_settings(**pretrain)
+    tiny_digest = tiny_hash(tiny_settings(image_size=image_size, **tiny_kwargs))
+    digest = pretrain_hash(tiny_digest, settings)
+    cache = Path(cache_dir)
+    final = cache / f"tiny-qwen3vl-{tiny_digest}-pre-{digest}"
+    if _valid(final, digest):
+        return final
+    with _build_lock(cache / f".tiny-qwen3vl-{tiny_digest}-pre-{digest}.lock"):
+        if _valid(final, digest):  # another process built it while this one waited
+            return final
+        tmp = Path(tempfile.mkdtemp(prefix=f".pre-{digest}-", dir=cache))
+        try:
+            log(f"building the pretrained tiny base {final.name} (once)")
+            build_pretrained_tiny(tmp, image_size, tiny_kwargs, settings, log=log)
+            os.chmod(tmp, 0o755)
+            if final.exists():
+                shutil.rmtree(final)
+            os.rename(tmp, final)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+    return final

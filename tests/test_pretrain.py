@@ -1,0 +1,203 @@
+"""The tiny model's pretraining stage: grounding / VQA data from worlds disjoint from the
+benchmark's scenes, facts derived by hand, accuracy scoring, the cached deterministic base and
+`dbfly-train pretrain`."""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from dbfly.geometry import yaw_to_quat
+from dbfly.model.pretrain import (REPORT_FILE, _fields, ensure_pretrained_tiny, generate_vqa, grounding_accuracy,
+                                  pretrain_settings)
+from dbfly.model.pretrain_data import (NOT_VISIBLE, PRETRAIN_SEED_BASE, ViewFacts, answer, make_world_samples,
+                                       object_facts, view_location, vocabulary, world_seed)
+from dbfly.sim.benchmark import WORLD_EXTENT, scene_specs
+from dbfly.sim.render import render_views
+from dbfly.sim.world import STYLES, add_object, empty_world, make_world
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+TINY_PRE = {"worlds": 2, "poses_per_world": 5, "questions_per_view": 2, "heldout_worlds": 1, "heldout_questions": 6,
+            "epochs": 1, "batch_size": 4, "workers": 1}
+
+
+def _layout_sha(world) -> str:
+    d = world.to_dict()
+    return hashlib.sha256(json.dumps({k: d[k] for k in ("region_rect", "box_center", "box_half")}, sort_keys=True,
+                                     default=lambda a: np.asarray(a).tolist()).encode()).hexdigest()
+
+
+@pytest.mark.parametrize("preset", ["small", "paper"])
+def test_pretraining_worlds_are_never_benchmark_scenes(preset):
+    """Seeds and layouts: no pretraining world is one of the benchmark's scenes (any split)."""
+    cfg = yaml.safe_load((CONF / "benchmark" / f"{preset}.yaml").read_text())
+    specs = {s for split in scene_specs(cfg).values() for s in split}
+    bench_seeds = {s.seed for s in specs}
+    pre_seeds = {world_seed(0, i, h) for i in range(200) for h in (False, True)}
+    assert min(pre_seeds) >= PRETRAIN_SEED_BASE > max(bench_seeds)
+    assert not bench_seeds & pre_seeds
+    # the layouts themselves, for the worlds a small pretraining draws (same style -> same builder)
+    bench_layouts = {_layout_sha(make_world(s.style, np.random.default_rng(s.seed), extent=WORLD_EXTENT)) for s in specs}
+    for i in range(3):
+        rng = np.random.default_rng(world_seed(0, i))
+        style = STYLES[int(rng.integers(len(STYLES)))]
+        assert _layout_sha(make_world(style, np.random.default_rng(world_seed(0, i)), extent=WORLD_EXTENT)) not in bench_layouts
+
+
+def test_closed_vocabulary_leaves_out_the_unseen_categories_and_style():
+    cats, styles = vocabulary("closed", ["horse", "tent"], "waterfront")
+    assert "horse" not in cats and "tent" not in cats and "car" in cats
+    assert styles == [s for s in STYLES if s != "waterfront"]
+    open_cats, open_styles = vocabulary("open")
+    assert "horse" in open_cats and "waterfront" in open_styles
+    with pytest.raises(ValueError, match="vocabulary"):
+        vocabulary("half")
+    with pytest.raises(ValueError, match="unknown unseen"):
+        vocabulary("closed", ["unicorn"], None)
+    # a closed pretraining asks about no unseen category
+    _, samples, _ = make_world_samples(0, 0, False, cats, styles, 6, 3, 64)
+    assert samples and not any(s.subject.endswith((" horse", " tent")) for s in samples)
+
+
+def _scene(obj_xy, category="car"):
+    w = empty_world("city", extent=150.0, background="road")
+    oid = add_object(w, category, "red", np.asarray(obj_xy, float), 0.0)
+    return w, oid
+
+
+def _facts(w, oid, pos, yaw, size=128):
+    front, down = render_views(w, (np.asarray(pos, float), yaw_to_quat(yaw)), size=size)
+    return object_facts(w, oid, np.asarray(pos, float), yaw, front.object_id, down.object_id)
+
+
+def test_facts_straight_ahead_by_hand():
+    # a car 30 m north of a UAV at 10 m altitude facing north (yaw 0)
+    w, oid = _scene([30.0, 0.0])
+    f = _facts(w, oid, [0.0, 0.0, -10.0], 0.0)
+    cz = w.object_center(oid)[2]  # the car's centre is ~0.75 m above the ground (z = -0.75)
+    assert f.direction == "front"
+    assert f.front is not None and f.front[0] == "centre" and f.down is None
+    # depression atan(9.25/30) = 17 deg under a 45 deg half FOV: below the image centre, in the middle third
+    assert f.front[1] == "middle"
+    assert f.distance_m == 5 * round(math.hypot(30.0, 10.0 + cz) / 5) == 30
+    assert f.below_m == 5 * round((10.0 + cz) / 5) == 10
+
+
+def test_facts_off_to_the_right_and_below_by_hand():
+    # 40 deg to the right (phi > gamma = 30 deg): front_right, in the right third of the front view
+    w, oid = _scene([30.0 * math.cos(math.radians(40)), 30.0 * math.sin(math.radians(40))])
+    f = _facts(w, oid, [0.0, 0.0, -10.0], 0.0)
+    assert f.direction == "front_right" and f.front is not None and f.front[0] == "right"
+    # the UAV turned 78 deg to the right: the same car is now 38 deg to its left, still in view
+    f = _facts(w, oid, [0.0, 0.0, -10.0], math.radians(78))
+    assert f.direction == "front_left" and f.front is not None and f.front[0] == "left"
+    # straight below: the downward cone (r_z >= |r_xy|), centre of the downward view, not in the front view
+    w, oid = _scene([1.0, 0.0])
+    f = _facts(w, oid, [0.0, 0.0, -20.0], 0.0)
+    assert f.direction == "down" and f.front is None and f.down == ("centre", "middle")
+    # behind the UAV: in neither view -> every question but "visible" answers "not visible."
+    w, oid = _scene([-40.0, 0.0])
+    f = _facts(w, oid, [0.0, 0.0, -10.0], 0.0)
+    assert not f.visible
+    assert answer("visible", f) == "no." and answer("direction", f) == NOT_VISIBLE == answer("describe", None)
+
+
+def test_view_location_thirds_and_min_pixels():
+    m = np.zeros((9, 9), bool)
+    m[7:9, 0:2] = True  # bottom-left corner
+    assert view_location(m) == ("left", "bottom")
+    m = np.zeros((9, 9), bool)
+    m[0, 4] = True  # one pixel: below MIN_PIXELS
+    assert view_location(m) is None
+
+
+def test_answer_texts():
+    f = ViewFacts(("left", "bottom"), None, "front_left", 55, 15, "near the building")
+    assert answer("visible", f) == "yes, in the front view."
+    assert answer("where", f) == "front view: left, bottom; downward view: not visible."
+    assert answer("range", f) == "55 m away, 15 m below."
+    assert answer("describe", f) == ("front_left; front view: left, bottom; downward view: not visible; "
+                                     "55 m away, 15 m below; near the building.")
+    both = ViewFacts(("centre", "bottom"), ("centre", "top"), "front", 10, 10, "on the road")
+    assert answer("visible", both) == "yes, in both views."
+
+
+def test_grounding_accuracy_scores_by_kind_and_fact():
+    from dbfly.model.pretrain_data import VQASample
+
+    gold = ("front_left; front view: left, bottom; downward view: not visible; 55 m away, 15 m below; near the building.")
+    wrong_range = gold.replace("55 m", "60 m")
+    samples = [VQASample(0, "describe", "red car", "q", gold), VQASample(0, "visible", "red car", "q", "no."),
+               VQASample(0, "visible", "red van", "q", "no.")]
+    r = grounding_accuracy([wrong_range, "no.", "yes, in the front view."], samples)
+    assert r["exact_match"] == pytest.approx(1 / 3)
+    assert r["by_kind"]["describe"]["accuracy"] == 0.0 and r["by_kind"]["visible"]["accuracy"] == 0.5
+    assert r["by_kind"]["visible"]["majority_answer_accuracy"] == 1.0
+    assert r["by_fact"]["direction"]["accuracy"] == 1.0 and r["by_fact"]["range"]["accuracy"] == 0.0
+    assert r["by_fact"]["near"]["accuracy"] == 1.0 and r["by_fact"]["where"]["accuracy"] == 1.0
+    assert _fields("describe", "garbage")["range"] == "garbage"
+
+
+def test_generation_is_deterministic_and_counts_blocked_poses():
+    s = pretrain_settings(**TINY_PRE)
+    v1, q1, c1 = generate_vqa(s, 64)
+    v2, q2, c2 = generate_vqa(s, 64)
+    assert q1 == q2 and c1 == c2 and all(np.array_equal(a[0], b[0]) for a, b in zip(v1, v2))
+    assert c1["renders"] + c1["blocked_poses"] == s["worlds"] * s["poses_per_world"]
+    assert all(0 <= q.key < len(v1) for q in q1)
+    hv, hq, _ = generate_vqa(s, 64, heldout=True)  # other worlds
+    assert not any(np.array_equal(hv[0][0], v[0]) for v in v1)
+
+
+def test_settings_are_validated():
+    with pytest.raises(ValueError, match="unknown pretrain settings"):
+        pretrain_settings(wrold=3)
+    with pytest.raises(ValueError, match="model.pretrain.epochs"):
+        pretrain_settings(epochs=0)
+    with pytest.raises(ValueError, match="model.pretrain.lr"):
+        pretrain_settings(lr=0.0)
+
+
+def test_base_builds_once_deterministically(tmp_path):
+    """Byte-identical weights on a rebuild; reused from the cache; another setting, another base."""
+    a = ensure_pretrained_tiny(tmp_path / "a", 64, {"seed": 0}, TINY_PRE, log=lambda *_: None)
+    b = ensure_pretrained_tiny(tmp_path / "b", 64, {"seed": 0}, TINY_PRE, log=lambda *_: None)
+    assert a.name == b.name
+    assert (a / "model.safetensors").read_bytes() == (b / "model.safetensors").read_bytes()
+    report = json.loads((a / REPORT_FILE).read_text())
+    assert report["data"]["questions"] > 0 and 0.0 <= report["heldout"]["exact_match"] <= 1.0
+    # the weights moved away from the random init
+    from safetensors.numpy import load_file
+
+    from dbfly.model.tiny import build_tiny_model
+
+    init = load_file(build_tiny_model(tmp_path / "init", seed=0, image_size=64) / "model.safetensors")
+    trained = load_file(a / "model.safetensors")
+    assert any(not np.array_equal(init[k], trained[k]) for k in init)
+    mtime = (a / "model.safetensors").stat().st_mtime_ns
+    assert ensure_pretrained_tiny(tmp_path / "a", 64, {"seed": 0}, TINY_PRE) == a
+    assert (a / "model.safetensors").stat().st_mtime_ns == mtime  # reused, not rebuilt
+    c = ensure_pretrained_tiny(tmp_path / "a", 64, {"seed": 0}, {**TINY_PRE, "lr": 1e-3}, log=lambda *_: None)
+    assert c != a and c.parent == a.parent
+
+
+def test_cli_pretrain_prints_the_accuracy_table(tmp_path):
+    over = [f"model.pretrain.{k}={v}" for k, v in TINY_PRE.items()]
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "pretrain", f"paths.cache_dir={tmp_path / 'cache'}",
+                        "model.image_size=64", "threads=1", *over, f"hydra.run.dir={tmp_path / 'run'}"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "pretrained base (built)" in r.stdout and "| direction |" in r.stdout
+    report = json.loads((tmp_path / "run" / REPORT_FILE).read_text())
+    assert report["settings"]["worlds"] == TINY_PRE["worlds"] and report["settings"]["vocabulary"] == "open"
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "pretrain", "model.pretrain.enabled=false",
+                        f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={tmp_path / 'run2'}"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "pretraining stage" in (r.stderr + r.stdout)
