@@ -48,3 +48,9 @@ bench:
     activation_checkpointing: false
     text: {}  # overrides of the text config (e.g. a smaller model for a CPU check)
     vision: {}
+  vision:  # vision suite (not in the default list): the tiny model learning to see a red square
+    inits: [random, lowpass]
+    seeds: [0, 1, 2]
+    steps: 400
+    eval_every: 100
+    colours: [[200, 30, 30]]

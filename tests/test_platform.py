@@ -45,8 +45,27 @@ def test_every_job_composes(job):
         assert cfg.policy.name == job
     else:
         assert cfg.policy.name == "vlm"
-        assert cfg.variant.name == ("full" if job == "zero_shot" else job)
+        assert cfg.variant.name == ("full" if job in ("zero_shot", "full_random_init", "full_dagger") else job)
     assert cfg.train.enabled == (job != "zero_shot")
+    # the learner's levers differ from the full job in their lever only
+    assert cfg.model.pretrain.enabled == (job != "full_random_init")
+    assert cfg.train.dagger_rounds == (1 if job == "full_dagger" else 0)
+
+
+def test_learner_levers_and_embedded_ablation_studies():
+    from dbfly.report.tables import STUDIES
+
+    cfg = compose_train(["experiment=learner_levers"])
+    assert set(str(cfg.hydra.sweeper.params["+job"]).split(",")) == {k for k, *_ in STUDIES["learner_levers"]}
+    assert str(cfg.hydra.sweeper.params["seed"]).split(",") == ["42", "1", "2"]
+    cfg = compose_train(["experiment=embedded_ablation"])
+    jobs = set(str(cfg.hydra.sweeper.params["+job"]).split(","))
+    variants = {"full", "wo_vgsd", "wo_smdc", "wo_corr", "wo_stop", "wo_s", "wo_cv", "wo_cvs"}
+    assert variants | {"random", "fixed", "zero_shot", "traveluav_style", "dg3vln_style"} == jobs
+    assert len(str(cfg.hydra.sweeper.params["seed"]).split(",")) >= 2
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        bench = compose(config_name="config", overrides=["benchmark=embedded"]).benchmark
+    assert all(bench.splits[s] >= 150 for s in ("test", "unobject", "unscene")) and bench.splits.train == 400
 
 
 def test_paper_studies_cover_the_paper_rows():

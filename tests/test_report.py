@@ -64,8 +64,20 @@ def test_paper_results_and_study_rows():
     paper = load_paper_results()
     assert set(paper["table"]) == {"comparison", "ablation", "sampling"}
     for study, rows in STUDIES.items():
-        for _, prow, ptable in rows:  # every paper row of every study is in the CSV, all three splits
-            assert len(paper[(paper["table"] == ptable) & (paper["row"] == prow)]) == 3, (study, prow)
+        for _, prow, ptable in rows:  # every paper row of every paper study is in the CSV, all three splits
+            n = len(paper[(paper["table"] == ptable) & (paper["row"] == prow)])
+            assert n == (0 if ptable == "levers" else 3), (study, prow)
+
+
+def test_learner_levers_study_has_no_paper_cells():
+    jobs = _jobs() + [{"key": "full_random_init", "seed": 0, "metrics": {"test": _split(4.0)}}]
+    t = study_table("learner_levers", aggregate(jobs), load_paper_results())
+    assert list(t.index) == ["Random-init tiny model", "Pretrained tiny base (default)", "Pretrained base + 1 DAgger round"]
+    assert t.loc["Random-init tiny model", ("test", "SR", "ours")] == 4.0
+    assert t.loc["Pretrained tiny base (default)", ("test", "SR", "ours")] == pytest.approx(50.0)
+    assert t.loc[:, (slice(None), slice(None), "paper")].isna().all().all()
+    md = to_markdown(t, "learner_levers")
+    assert "No paper counterpart" in md and "Tables 2-4" not in md
 
 
 def test_study_table_paper_beside_ours():

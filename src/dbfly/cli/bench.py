@@ -3,6 +3,7 @@
     dbfly-bench                       # every suite
     dbfly-bench bench.suites=[labelling,render]
     dbfly-bench bench.suites=[gpu]        # on a GPU node: Qwen3-VL-8B architecture, random weights, bf16
+    dbfly-bench bench.suites=[vision]     # how fast the tiny model learns to see a red square, per patch init and seed
 """
 from __future__ import annotations
 
@@ -13,13 +14,25 @@ from omegaconf import DictConfig
 
 from .common import run_dir, run_hydra, write_json
 
-SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu")
+SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision")
+
+
+def _tiny_model_size() -> dict:
+    """model=tiny's size and view size (conf/model/tiny.yaml), so the vision probe trains that model."""
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    from .common import CONFIG_DIR
+
+    tiny = OmegaConf.load(Path(CONFIG_DIR) / "model" / "tiny.yaml").model
+    return {"size": OmegaConf.to_container(tiny.size), "image_size": int(tiny.image_size)}
 
 
 def task(cfg: DictConfig):
     from omegaconf import OmegaConf
 
-    from ..bench import data_bench, gpu_bench, model_bench, rollout_bench
+    from ..bench import data_bench, gpu_bench, model_bench, rollout_bench, vision_probe
 
     suites = list(cfg.bench.suites)
     bad = [s for s in suites if s not in SUITES]
@@ -31,7 +44,10 @@ def task(cfg: DictConfig):
         results[s] = {"labelling": data_bench.bench_labelling, "render": data_bench.bench_render,
                       "generate": data_bench.bench_generate, "rollout": rollout_bench.bench_rollout,
                       "model": lambda: model_bench.bench_model(model_dir=cfg.bench.model_dir),
-                      "gpu": lambda: gpu_bench.bench_gpu(**OmegaConf.to_container(cfg.bench.gpu, resolve=True))}[s]()
+                      "gpu": lambda: gpu_bench.bench_gpu(**OmegaConf.to_container(cfg.bench.gpu, resolve=True)),
+                      "vision": lambda: vision_probe.bench_vision(**OmegaConf.to_container(cfg.bench.vision, resolve=True),
+                                                                  **_tiny_model_size()),
+                      }[s]()
         print(json.dumps(results[s], indent=2), flush=True)
     path = write_json(run_dir() / "bench.json", results)
     print(f"results written to {path}")

@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from .common import run_hydra, write_json
 
-STUDY_NAMES = ("table2_comparison", "table3_ablation", "table4_sampling")
+STUDY_NAMES = ("table2_comparison", "table3_ablation", "table4_sampling", "learner_levers")
 
 
 def jobs_from_dirs(dirs) -> list[dict]:
@@ -67,7 +67,7 @@ def task(cfg: DictConfig):
     agg = aggregate(jobs)
     paper = load_paper_results()
     keys = {j["key"] for j in jobs}
-    studies = list(r.studies) if r.get("studies") else [s for s in STUDY_NAMES if keys & {k for k, *_ in STUDIES[s]}]
+    studies = list(r.studies) if r.get("studies") else [s for s in STUDY_NAMES if keys & ({k for k, *_ in STUDIES[s]} - {"full"})]
     out_root = Path(r.out_dir)
     written = {"jobs": len(jobs), "unfinished_jobs": missing, "studies": {}}
     for study in studies:

@@ -49,11 +49,18 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("wo_s", "w/o S", "sampling"),
         ("full", "DBFly", "sampling"),
     ],
+    # the embedded learner's levers (issue 12): no paper counterpart, the paper cells stay empty
+    "learner_levers": [
+        ("full_random_init", "Random-init tiny model", "levers"),
+        ("full", "Pretrained tiny base (default)", "levers"),
+        ("full_dagger", "Pretrained base + 1 DAgger round", "levers"),
+    ],
 }
 STUDY_TITLES = {
     "table2_comparison": ("Table 2", "Comparison with baseline methods"),
     "table3_ablation": ("Table 3", "Ablation study of the deliberation components"),
     "table4_sampling": ("Table 4", "Ablation study of the sampling strategy"),
+    "learner_levers": ("Levers", "The embedded learner's levers (no paper counterpart)"),
 }
 # Row labels that differ from the paper's row name: our re-implementations "in the style of".
 LABELS = {"traveluav_style": "TravelUAV-style (ours)", "dg3vln_style": "3DG-VLN-style (ours)"}
@@ -253,6 +260,10 @@ def _seeds_episodes(table, label) -> tuple[str, str]:
 
 def legend(study: str) -> str:
     num, _ = STUDY_TITLES[study]
+    if STUDIES[study][0][2] == "levers":  # a study of ours alone
+        return ("No paper counterpart (the paper's columns are empty). Ours: the procedural benchmark; the mean over seeds "
+                "with \u00b1 the half-width of the 95% t-interval across seeds (two or more seeds) or [lo, hi] the 95% "
+                "bootstrap interval over episodes (one seed). SR, OSR, SPL in %, NE in m; a dash is a value that is missing.")
     return (f"Paper numbers: the DBFly paper's Tables 2-4 ({num} here; UAV-VLN-FOV in AirSim). "
             "Ours: this project's procedural benchmark, not comparable to the paper's in absolute terms. "
             "Ours are the mean over seeds with \u00b1 the half-width of the 95% t-interval across seeds "

@@ -1,0 +1,15 @@
+# @package _global_
+# The embedded learner's levers side by side over seeds (issue 12): the full variant fine-tuned
+# from the random-init tiny model, from the pretrained base (the default), and from the
+# pretrained base with one DAgger round. Jobs run one at a time (basic launcher, both cores), so
+# each job's time is its own. Run:
+#   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
+#   dbfly-report report.sweep_dir=<sweep dir> report.studies=[learner_levers]
+#   dbfly-eval compare +a=<sweep>/<full run> +b=<sweep>/<full_random_init run>   (paired, per seed)
+study: learner_levers
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      +job: full_random_init,full,full_dagger
+      seed: 42,1,2

@@ -1,0 +1,110 @@
+"""How fast the tiny model learns to see a small coloured object: a controlled probe of the
+vision pathway, side by side over patch-embedding inits and seeds.
+
+Each trial builds the tiny model (the default size, 128 px views), then trains it from scratch
+on one question, "Is the red car visible?", over synthetic views: grey ground with pixel noise,
+and in half of them a red square of 10-64 px at a random place. Answers are the pretraining
+stage's ("yes, in the front view." / "no."). It reports the held-out accuracy of greedy answers
+after each block of steps. Chance is ~50%; a model that only learnt the answer format sits there.
+
+Why: the pretraining and fine-tuning runs showed held-out grounding at the majority answer. This
+probe separates "the task is hard" from "the vision pathway barely learns local colour": a white
+square (a luminance change) is learnt within 400 steps from either init, a red one (the same
+size, a colour change) is not with HF's random patch filters.
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+
+import numpy as np
+
+from ..model.pretrain_data import pretrain_messages
+
+QUESTION = "Is the red car visible?"
+YES, NO = "yes, in the front view.", "no."
+
+
+def probe_views(rng: np.random.Generator, size: int, colour, square: tuple[int, int], present: bool) -> list[np.ndarray]:
+    """Both views: grey ground (110 +- 25 noise per channel), with a square of `colour` if present."""
+    v = np.clip(110 + rng.integers(-25, 25, (size, size, 3)), 0, 255).astype(np.uint8)
+    if present:
+        s = int(rng.integers(square[0], square[1] + 1))
+        i, j = rng.integers(0, size - s, 2)
+        v[i:i + s, j:j + s] = colour
+    return [v, v]
+
+
+def _example(processor, rng, size, colour, square, train: bool):
+    from ..model.encoding import encode_example
+
+    present = bool(rng.random() < 0.5)
+    a = YES if present else NO
+    ex = encode_example(processor, pretrain_messages(QUESTION, a if train else None),
+                        probe_views(rng, size, colour, square, present), train=train)
+    return ex, a
+
+
+def _accuracy(model, processor, rng, size, colour, square, n: int) -> float:
+    import torch
+
+    from ..model.encoding import Collator
+
+    col = Collator(processor.tokenizer.pad_token_id, padding_side="left")
+    ok = 0
+    with torch.no_grad():
+        for i in range(0, n, 16):
+            batch = [_example(processor, rng, size, colour, square, train=False) for _ in range(min(16, n - i))]
+            inputs = col([e for e, _ in batch])
+            out = model.generate(**inputs, max_new_tokens=10, do_sample=False)
+            texts = processor.tokenizer.batch_decode(out[:, inputs["input_ids"].shape[1]:], skip_special_tokens=True)
+            ok += sum(t.strip() == a for t, (_, a) in zip(texts, batch))
+    return ok / n
+
+
+def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 100, colour=(200, 30, 30),
+                square=(10, 64), image_size: int = 128, lr: float = 3e-3, batch_size: int = 16, n_eval: int = 96,
+                size: "dict | None" = None) -> dict:
+    """One model from scratch: held-out accuracy after every `eval_every` steps."""
+    import torch
+
+    from ..model.encoding import Collator
+    from ..model.loading import load_model_and_processor
+    from ..model.module import answer_loss
+    from ..model.tiny import build_tiny_model
+
+    size = dict(size or {})
+    d = build_tiny_model(tempfile.mkdtemp(prefix="dbfly-probe-"), seed=seed, image_size=image_size,
+                         patch_init=patch_init, **size)
+    model, processor = load_model_and_processor(d)
+    rng = np.random.default_rng([seed, 0x5EE])
+    col = Collator(processor.tokenizer.pad_token_id)
+    torch.manual_seed(seed)
+    opt = torch.optim.AdamW(model.parameters(), lr=lr)
+    curve, t0 = [], time.perf_counter()
+    for step in range(1, steps + 1):
+        model.train()
+        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, square, True)[0]
+                                       for _ in range(batch_size)]))
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        if step % eval_every == 0:
+            model.eval()
+            acc = _accuracy(model, processor, np.random.default_rng([seed, 0xE7A1]), image_size, colour, square, n_eval)
+            curve.append({"step": step, "accuracy": acc, "loss": round(float(loss), 4)})
+    return {"patch_init": patch_init, "seed": seed, "colour": list(colour), "curve": curve,
+            "final_accuracy": curve[-1]["accuracy"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
+
+
+def bench_vision(inits=("random", "lowpass"), seeds=(0, 1, 2), steps: int = 400, colours=((200, 30, 30),), **kw) -> dict:
+    """Every (colour, init, seed) trial, interleaved by seed so that machine load hits the inits alike."""
+    trials = [probe_trial(init, seed, steps=steps, colour=tuple(c), **kw)
+              for c in colours for seed in seeds for init in inits]
+    summary = {}
+    for c in colours:
+        for init in inits:
+            accs = [t["final_accuracy"] for t in trials if t["patch_init"] == init and t["colour"] == list(c)]
+            summary[f"{init} rgb{tuple(c)}"] = {"final_accuracy": accs, "mean": float(np.mean(accs)),
+                                                "learnt (>= 90%)": int(sum(a >= 0.9 for a in accs))}
+    return {"steps": steps, "seeds": list(seeds), "summary": summary, "trials": trials}

@@ -1,0 +1,29 @@
+"""The vision probe (dbfly-bench bench.suites=[vision]): its views and its trial bookkeeping."""
+import numpy as np
+
+from dbfly.bench.vision_probe import NO, YES, bench_vision, probe_views
+
+TINY = {"hidden_size": 32, "intermediate_size": 64, "head_dim": 16, "mrope_section": [4, 2, 2],
+        "vision_hidden_size": 16, "vision_intermediate_size": 32}
+
+
+def test_probe_views_hold_the_square_only_when_present():
+    rng = np.random.default_rng(0)
+    red = np.array([200, 30, 30])
+    for present in (True, False):
+        front, down = probe_views(rng, 64, red, (10, 12), present)
+        assert front is down or np.array_equal(front, down)
+        n_red = int(np.all(front == red, -1).sum())
+        # noise stays within 110 +- 25, so no ground pixel is the square's colour
+        assert (100 <= n_red <= 144) if present else n_red == 0
+
+
+def test_bench_vision_reports_every_trial_and_its_curve():
+    r = bench_vision(inits=("random", "lowpass"), seeds=(0,), steps=2, eval_every=1, n_eval=4, batch_size=2,
+                     image_size=64, size=TINY)
+    assert [(t["patch_init"], t["seed"]) for t in r["trials"]] == [("random", 0), ("lowpass", 0)]
+    for t in r["trials"]:
+        assert [c["step"] for c in t["curve"]] == [1, 2]
+        assert all(a * 4 == round(a * 4) and 0 <= a <= 1 for a in (c["accuracy"] for c in t["curve"]))
+    s = r["summary"]["random rgb(200, 30, 30)"]
+    assert s["final_accuracy"] == [r["trials"][0]["final_accuracy"]] and YES != NO
