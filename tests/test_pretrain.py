@@ -197,6 +197,10 @@ def test_cli_pretrain_prints_the_accuracy_table(tmp_path):
     assert "pretrained base (built)" in r.stdout and "| direction |" in r.stdout
     report = json.loads((tmp_path / "run" / REPORT_FILE).read_text())
     assert report["settings"]["worlds"] == TINY_PRE["worlds"] and report["settings"]["vocabulary"] == "open"
+    again = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "pretrain", f"paths.cache_dir={tmp_path / 'cache'}",
+                            "model.image_size=64", "threads=1", *over, f"hydra.run.dir={tmp_path / 'run1'}"],
+                           capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0 and "pretrained base (reused)" in again.stdout, again.stderr[-2000:]
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "pretrain", "model.pretrain.enabled=false",
                         f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={tmp_path / 'run2'}"],
                        capture_output=True, text=True, timeout=120)

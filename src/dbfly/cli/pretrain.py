@@ -40,12 +40,12 @@ def cmd_pretrain(cfg: DictConfig) -> dict:
         import torch
 
         torch.set_num_threads(int(cfg.threads))
-    t0 = time.perf_counter()
+    started = time.time()
     path = model_path(cfg)
     report = json.loads((path / REPORT_FILE).read_text())
     out = run_dir()
     shutil.copy(path / REPORT_FILE, out / REPORT_FILE)
-    built = "reused" if time.perf_counter() - t0 < 0.5 * report["seconds"]["total"] else "built"
+    built = "built" if (path / REPORT_FILE).stat().st_mtime >= started else "reused"  # written by this call or before
     log.info("pretrained base %s: %s (build took %.0f s: data %.0f, training %.0f, evaluation %.0f)", built, path,
              report["seconds"]["total"], report["seconds"]["data"], report["seconds"]["train"], report["seconds"]["eval"])
     print(f"pretrained base ({built}): {path}")

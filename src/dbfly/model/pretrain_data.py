@@ -202,7 +202,7 @@ def _place_objects(world: World, categories: list[str], rng: np.random.Generator
     ids: list[int] = []
     centre = None
     first = None
-    for k in range(40):
+    for _ in range(40):
         if len(ids) >= n:
             break
         if first is not None and rng.random() < 0.35:
