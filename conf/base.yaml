@@ -54,3 +54,4 @@ bench:
     steps: 400
     eval_every: 100
     colours: [[200, 30, 30]]
+    lrs: [3.0e-3, 1.0e-3]  # side by side: the tiny recipe's fine-tuning lr and the pretraining's

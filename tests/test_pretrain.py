@@ -184,7 +184,7 @@ def test_base_builds_once_deterministically(tmp_path):
     mtime = (a / "model.safetensors").stat().st_mtime_ns
     assert ensure_pretrained_tiny(tmp_path / "a", 64, {"seed": 0}, TINY_PRE) == a
     assert (a / "model.safetensors").stat().st_mtime_ns == mtime  # reused, not rebuilt
-    c = ensure_pretrained_tiny(tmp_path / "a", 64, {"seed": 0}, {**TINY_PRE, "lr": 1e-3}, log=lambda *_: None)
+    c = ensure_pretrained_tiny(tmp_path / "a", 64, {"seed": 0}, {**TINY_PRE, "lr": 2e-3}, log=lambda *_: None)
     assert c != a and c.parent == a.parent
 
 

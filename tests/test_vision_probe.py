@@ -25,5 +25,6 @@ def test_bench_vision_reports_every_trial_and_its_curve():
     for t in r["trials"]:
         assert [c["step"] for c in t["curve"]] == [1, 2]
         assert all(a * 4 == round(a * 4) and 0 <= a <= 1 for a in (c["accuracy"] for c in t["curve"]))
-    s = r["summary"]["random rgb(200, 30, 30)"]
+    assert all(t["lr"] == 3e-3 for t in r["trials"])
+    s = r["summary"]["random lr 0.003 rgb(200, 30, 30)"]
     assert s["final_accuracy"] == [r["trials"][0]["final_accuracy"]] and YES != NO

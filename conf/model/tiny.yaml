@@ -35,7 +35,7 @@ model:
     heldout_questions: 360
     epochs: 2
     batch_size: 16
-    lr: 3.0e-3
+    lr: 1.0e-3  # at 3e-3 the vision pathway rarely learns local colour (vision probe: 3 of 3 seeds at 1e-3 with lowpass, 1 of 3 at 3e-3)
     warmup_ratio: 0.05
     weight_decay: 0.0
     workers: 2

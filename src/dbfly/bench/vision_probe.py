@@ -8,9 +8,9 @@ stage's ("yes, in the front view." / "no."). It reports the held-out accuracy of
 after each block of steps. Chance is ~50%; a model that only learnt the answer format sits there.
 
 Why: the pretraining and fine-tuning runs showed held-out grounding at the majority answer. This
-probe separates "the task is hard" from "the vision pathway barely learns local colour": a white
-square (a luminance change) is learnt within 400 steps from either init, a red one (the same
-size, a colour change) is not with HF's random patch filters.
+probe separates "the task is hard" from "the vision pathway does not learn local colour": at the
+tiny recipe's lr 3e-3 a red square is learnt in 0 of 3 seeds from HF's random patch filters and 1
+of 3 from low-pass ones; at lr 1e-3 with low-pass filters, in 3 of 3 within 100-200 steps.
 """
 from __future__ import annotations
 
@@ -97,14 +97,17 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
             "final_accuracy": curve[-1]["accuracy"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
 
 
-def bench_vision(inits=("random", "lowpass"), seeds=(0, 1, 2), steps: int = 400, colours=((200, 30, 30),), **kw) -> dict:
-    """Every (colour, init, seed) trial, interleaved by seed so that machine load hits the inits alike."""
-    trials = [probe_trial(init, seed, steps=steps, colour=tuple(c), **kw)
-              for c in colours for seed in seeds for init in inits]
+def bench_vision(inits=("random", "lowpass"), seeds=(0, 1, 2), steps: int = 400, colours=((200, 30, 30),),
+                 lrs=(3e-3,), **kw) -> dict:
+    """Every (colour, lr, init, seed) trial, interleaved by seed so that machine load hits the settings alike."""
+    trials = [dict(probe_trial(init, seed, steps=steps, colour=tuple(c), lr=float(lr), **kw), lr=float(lr))
+              for c in colours for lr in lrs for seed in seeds for init in inits]
     summary = {}
     for c in colours:
-        for init in inits:
-            accs = [t["final_accuracy"] for t in trials if t["patch_init"] == init and t["colour"] == list(c)]
-            summary[f"{init} rgb{tuple(c)}"] = {"final_accuracy": accs, "mean": float(np.mean(accs)),
-                                                "learnt (>= 90%)": int(sum(a >= 0.9 for a in accs))}
+        for lr in lrs:
+            for init in inits:
+                accs = [t["final_accuracy"] for t in trials
+                        if t["patch_init"] == init and t["colour"] == list(c) and t["lr"] == float(lr)]
+                summary[f"{init} lr {float(lr):g} rgb{tuple(c)}"] = {
+                    "final_accuracy": accs, "mean": float(np.mean(accs)), "learnt (>= 90%)": int(sum(a >= 0.9 for a in accs))}
     return {"steps": steps, "seeds": list(seeds), "summary": summary, "trials": trials}

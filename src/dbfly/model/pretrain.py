@@ -48,7 +48,7 @@ PRETRAIN_DEFAULTS: dict = {
     "heldout_questions": 360,
     "epochs": 2,
     "batch_size": 16,
-    "lr": 3.0e-3,
+    "lr": 1.0e-3,
     "warmup_ratio": 0.05,
     "weight_decay": 0.0,
     "workers": 2,  # processes rendering the worlds
