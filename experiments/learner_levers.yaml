@@ -11,5 +11,5 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      +job: full_random_init,full,full_dagger
+      +job: full_random_init,full,full_dagger,full_lr1e-3
       seed: 42,1,2

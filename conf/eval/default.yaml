@@ -11,3 +11,4 @@ sim_retries: 2  # re-runs of an episode from its start after a recoverable simul
 protocol: dbfly  # or dense (OSR over every executed position)
 n_boot: 2000  # bootstrap resamples for the 95% intervals
 progress: true
+resume: strict  # strict: a resume under another fingerprint (policy, model, settings, data) is refused | force: resume anyway, noted in metrics.json

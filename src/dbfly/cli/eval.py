@@ -34,13 +34,54 @@ def build_policy(cfg: DictConfig):
 
 
 def build_settings(cfg: DictConfig):
+    """The evaluation settings, validated by key (EvalSettings refuses e.g. eval.batch_size=0)."""
     from ..evaluation.rollout import EvalSettings
 
     e = cfg.eval
-    return EvalSettings(batch_size=int(e.batch_size), max_steps=int(e.max_steps), success_radius=float(e.success_radius),
-                        no_progress_steps=int(e.no_progress_steps), max_abs=float(e.max_abs),
-                        num_shards=int(e.num_shards), shard_index=int(e.shard_index), rerun=str(e.rerun),
-                        sim_retries=int(e.sim_retries))
+    return EvalSettings(batch_size=e.batch_size, max_steps=e.max_steps, success_radius=float(e.success_radius),
+                        no_progress_steps=e.no_progress_steps, max_abs=float(e.max_abs),
+                        num_shards=e.num_shards, shard_index=e.shard_index, rerun=str(e.rerun),
+                        sim_retries=e.sim_retries)
+
+
+# what changes how, not what, is flown (or only the metrics, recomputed from the records) stays out
+_FP_EVAL_KEYS = ("max_steps", "success_radius", "no_progress_steps", "max_abs", "num_shards", "sim_retries", "protocol")
+_SIM_CONNECTION_KEYS = ("factory", "endpoints", "scene_servers", "scene_ip", "gpus", "instances", "instances_per_server",
+                        "rpc_timeout_s", "reconnect_attempts", "reconnect_wait_s", "scene_open_timeout_s",
+                        "scene_server_timeout_s")
+
+
+def model_identity(cfg: DictConfig, weights: str | None = None) -> dict | None:
+    """Content hashes of the evaluated weights: a trained job's export, or model.path (+ adapter)."""
+    from ..evaluation.run_guard import weights_identity
+
+    if cfg.policy.name != "vlm":
+        return None
+    if weights:
+        return {"weights": weights_identity(weights)}
+    from ..model.factory import model_path
+
+    adapter = cfg.policy.get("adapter")
+    return {"base": weights_identity(model_path(cfg)), "adapter": weights_identity(adapter) if adapter else None}
+
+
+def run_fingerprint(cfg: DictConfig, splits, model: dict | None) -> dict:
+    """What decides an evaluation's records, stored with them: a resume under another is refused.
+    eval.batch_size is left out (a deterministic policy flies the same records at any batch)."""
+    from pathlib import Path
+
+    def plain(node):
+        return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
+
+    sim = {k: v for k, v in plain(cfg.sim).items() if k not in _SIM_CONNECTION_KEYS}
+    return {"policy": plain(cfg.policy), "stop": plain(cfg.get("stop")), "model": model,
+            "variant": plain(cfg.variant) if cfg.policy.name == "vlm" else None,
+            "deliberation": plain(cfg.deliberation), "sim": sim,
+            "eval": {k: plain(cfg.eval[k]) for k in _FP_EVAL_KEYS},
+            "data": {"root": str(Path(cfg.data.root).resolve()), "splits": list(splits),
+                     "meta_dir": None if cfg.data.meta_dir is None else str(Path(cfg.data.meta_dir).resolve()),
+                     "skip_invalid": bool(cfg.data.skip_invalid)},
+            "seed": int(cfg.seed)}
 
 
 def sim_factory(cfg: DictConfig, timing: Counter | None = None):
@@ -68,10 +109,14 @@ def task(cfg: DictConfig):
         metrics = metrics_from_run(out, cfg.eval.protocol, int(cfg.eval.n_boot), int(cfg.seed))
         write_metrics(out, metrics)
     else:
-        metrics = evaluate(build_policy(cfg), sim_factory(cfg), cfg.data.root, resolve_splits(cfg.data.split), out,
-                           build_settings(cfg), thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
+        settings = build_settings(cfg)  # refused by key before a model loads or a simulator starts
+        splits = resolve_splits(cfg.data.split)
+        policy = build_policy(cfg)
+        metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, splits, out, settings,
+                           thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
                            meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
-                           n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
+                           n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed),
+                           fingerprint=run_fingerprint(cfg, splits, model_identity(cfg)), resume=str(cfg.eval.resume))
     write_json(out / "config.json", OmegaConf.to_container(cfg, resolve=True))
     print(f"policy: {cfg.policy.name}" + (f" + stop={cfg.stop._target_.rsplit('.', 1)[-1]}" if cfg.get("stop") else ""))
     print_table(metrics)

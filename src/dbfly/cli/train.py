@@ -144,7 +144,7 @@ def cmd_train(cfg: DictConfig) -> dict:
     from ..evaluation.runner import evaluate, print_table, resolve_splits
     from ..tracking.jobs import JobTracker
     from .data import _install_renderer
-    from .eval import build_settings, sim_factory
+    from .eval import build_settings, model_identity, run_fingerprint, sim_factory
 
     out = run_dir()
     if cfg.get("threads"):
@@ -152,6 +152,7 @@ def cmd_train(cfg: DictConfig) -> dict:
 
         torch.set_num_threads(int(cfg.threads))
     check_ddp_launch(cfg)
+    settings = build_settings(cfg)  # an invalid eval.* setting is refused before any training
     _install_renderer(cfg)  # procedural episodes render their views from scene.json
     tracker = JobTracker.from_config(cfg, out)
     summary: dict = {"job": cfg.get("job_name") or cfg.variant.name, "seed": int(cfg.seed)}
@@ -160,18 +161,19 @@ def cmd_train(cfg: DictConfig) -> dict:
         policy = job_policy(cfg, out, summary, tracker.lightning_logger())
         metrics = None
         if cfg.train.eval_after:
-            from .eval import build_settings, sim_factory
-
             t = cfg.train
-            metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, resolve_splits(t.eval_splits), out,
-                               build_settings(cfg), thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
+            splits = resolve_splits(t.eval_splits)
+            fp = run_fingerprint(cfg, splits, model_identity(cfg, summary.get("weights")))
+            metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, splits, out, settings,
+                               thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
                                meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
-                               n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
+                               n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed), fingerprint=fp,
+                               resume=str(cfg.eval.resume))
             summary["metrics"] = {k: {m: v.get(m) for m in ("SR", "OSR", "NE", "SPL")} for k, v in metrics.items()}
             summary["policy_stats"] = dict(getattr(policy, "stats", {}))
         if cfg.train.get("val_closed_loop") and summary.get("data", {}).get("val_episodes"):
             # closed-loop SR on the held-out validation episodes of train: the search objective
-            val = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], out / "val_closed_loop", build_settings(cfg),
+            val = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], out / "val_closed_loop", settings,
                            thresholds=cfg.deliberation.preset, progress=False, protocol=cfg.eval.protocol,
                            n_boot=200, seed=int(cfg.seed), only_ids={"train": set(summary["data"]["val_episodes"])})
             summary["val_SR"], summary["val_SPL"] = val["train"]["SR"], val["train"]["SPL"]

@@ -193,6 +193,8 @@ def _by_split(records):
     groups: dict[str, list] = {}
     for r in records:
         groups.setdefault(_key(r)[0], []).append(r)
+    for rs in groups.values():  # a fixed order (by id): a resumed run's sums and bootstrap equal the uninterrupted run's
+        rs.sort(key=lambda r: str(r.get("id")))
     return groups
 
 

@@ -41,12 +41,12 @@ class RecordWriter:
                 with open(self.path, "r+b") as f:
                     f.truncate(cut)
                 self.repaired_tail = 1
-            for i, line in enumerate(data[:cut].decode().splitlines(), 1):
-                if line.strip():
+            for i, raw in enumerate(data[:cut].split(b"\n"), 1):
+                if raw.strip():
                     try:
-                        self.done.add(json.loads(line)["id"])
-                    except (json.JSONDecodeError, KeyError) as e:
-                        raise ValueError(f"{self.path}:{i}: malformed record ({e})") from None
+                        self.done.add(json.loads(raw.decode("utf-8"))["id"])
+                    except (UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as e:
+                        raise ValueError(f"{self.path}:{i}: malformed record ({type(e).__name__}: {e})") from None
         self._f = open(self.path, "a", encoding="utf-8")
 
     def write(self, record: dict) -> None:

@@ -6,6 +6,7 @@ and applies the protocol: stop checked after the flight, collision, no progress,
 Episodes finish independently and the batch refills until the split is done."""
 from __future__ import annotations
 
+import logging
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -24,6 +25,7 @@ from ..sim.base import SimulatorFault
 from .records import RecordWriter
 
 
+log = logging.getLogger("dbfly.eval")
 MAX_PREEMPTIONS = 50  # restarts forced by other episodes' scene reopens before sim_error (a guard, not a budget)
 
 
@@ -38,6 +40,28 @@ class EvalSettings:
     shard_index: int = 0
     rerun: str = "none"  # all | failures | none | first:N
     sim_retries: int = 2  # restarts of an episode after a recoverable simulator fault, then sim_error
+
+    def __post_init__(self):
+        check_settings(self)
+
+
+def _need(ok: bool, key: str, value, rule: str) -> None:
+    if not ok:
+        raise ValueError(f"eval.{key}={value!r}: must be {rule}")
+
+
+def check_settings(s: "EvalSettings") -> None:
+    """Every setting that would spin (batch 0), never end or never succeed is refused by its key,
+    before an episode is flown."""
+    for key in ("batch_size", "max_steps", "no_progress_steps", "num_shards"):
+        v = getattr(s, key)
+        _need(isinstance(v, int) and not isinstance(v, bool) and v >= 1, key, v, "an integer >= 1")
+    _need(isinstance(s.shard_index, int) and 0 <= s.shard_index < s.num_shards, "shard_index", s.shard_index,
+          f"in [0, eval.num_shards={s.num_shards})")
+    for key in ("success_radius", "max_abs"):
+        v = getattr(s, key)
+        _need(np.isfinite(v) and v > 0, key, v, "a finite number > 0")
+    _need(isinstance(s.sim_retries, int) and s.sim_retries >= 0, "sim_retries", s.sim_retries, "an integer >= 0")
 
 
 @dataclass
@@ -96,6 +120,7 @@ class RolloutEngine:
         self.recorder = recorder  # fn(slot_record, slot) for Rerun
         self.timing = Counter()  # seconds: policy, flight+observe, step_loop (flight+observe+bookkeeping)
         self.steps_done = 0
+        self.recording_failures: list[tuple[str, str, str]] = []  # (split, id, error) of recordings not written
 
     # -------------------------------------------------------------- episode life
     def _start(self, index: int, ep: Episode) -> _Slot:
@@ -233,7 +258,12 @@ class RolloutEngine:
             rec = self.record_of(slot)
             writer.write(rec)
             if self.recorder is not None:
-                self.recorder(rec, slot)
+                try:
+                    self.recorder(rec, slot)
+                except Exception as e:  # noqa: BLE001 - a recording that cannot be written never ends the run
+                    self.recording_failures.append((rec["split"], rec["id"], f"{type(e).__name__}: {e}"))
+                    log.error("episode %s/%s: its recording could not be written (%s: %s)",
+                              rec["split"], rec["id"], type(e).__name__, e)
             if slot.sim is not None:
                 slot.sim.close()
             finished.append(rec)

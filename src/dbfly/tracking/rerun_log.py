@@ -30,6 +30,7 @@ Read a file back with `rerun.chunk.RrdReader(path).stream().to_chunks()`.
 from __future__ import annotations
 
 import os
+import re
 import uuid
 from collections.abc import Sequence
 from pathlib import Path
@@ -317,6 +318,21 @@ def _log_episode(rec: rr.RecordingStream, record: dict, world: World | None, fra
         _log_step(rec, t, p, q, p_next, decisions[t] if t < len(decisions) else None, frame)
 
 
+_SURROGATE = re.compile("[\ud800-\udfff]")
+
+
+def _text(x: Any) -> Any:
+    """Strings as Rerun can store them: a lone surrogate (e.g. "\\ud800" from a JSON escape) has no
+    UTF-8 form and would abort the recording; it becomes U+FFFD. Containers are cleaned through."""
+    if isinstance(x, str):
+        return _SURROGATE.sub("\ufffd", x)
+    if isinstance(x, dict):
+        return {k: _text(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return type(x)(_text(v) for v in x)
+    return x
+
+
 def record_episode(path: str | os.PathLike, record: dict, world: World | None = None,
                    frames: list[dict] | None = None, expert_positions: Any = None, instruction: str = "",
                    blueprint: bool = True, *, recording_id: str | None = None) -> Path:
@@ -331,6 +347,7 @@ def record_episode(path: str | os.PathLike, record: dict, world: World | None = 
     The file is complete and closed when this returns; on error no file is left behind."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    record, instruction = _text(record), _text(instruction)
     rid = recording_id or str(uuid.uuid5(uuid.NAMESPACE_URL, str(path.resolve())))
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.part")
     rec = rr.RecordingStream(application_id=APPLICATION_ID, recording_id=rid, default_enabled=True)
