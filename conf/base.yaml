@@ -20,7 +20,7 @@ command: null  # set by the console script's first argument (e.g. `dbfly-data st
 format: llamafactory  # export format
 decimals: 4  # answer serialisation
 stats:
-  splits: present  # every split directory under data.root; or all, or a comma list
+  splits: present  # every split directory under data.root; or all, or a comma list (data.split on the command line wins)
 preview:
   split: train
   episode: 0  # index in the split, or an episode id

@@ -5,3 +5,6 @@ split: train  # train | test | unobject | unscene | all (the three test splits)
 meta_dir: null  # default <root>/meta
 skip_invalid: false  # true: skip corrupt episodes, counted and reported
 image_size: 128  # lazily rendered front/down views
+# refuse (skip_invalid: count) a mark.json target farther than this from every spawn-area record;
+# null: no limit. Why 50 m: DEFAULT_MAX_TARGET_MATCH_M in src/dbfly/data/spawnarea.py
+max_target_match_m: 50.0

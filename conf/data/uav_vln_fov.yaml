@@ -5,3 +5,6 @@ split: train
 meta_dir: null
 skip_invalid: false
 image_size: null  # keep the stored resolution
+# refuse (skip_invalid: count) a mark.json target farther than this from every spawn-area record;
+# null: no limit. Why 50 m: DEFAULT_MAX_TARGET_MATCH_M in src/dbfly/data/spawnarea.py
+max_target_match_m: 50.0

@@ -1,7 +1,7 @@
 """`dbfly-data`: generate the procedural benchmark, label statistics, contact sheets, export.
 
     dbfly-data generate benchmark=small data.root=DIR
-    dbfly-data stats data.root=DIR [data.split=train|...|all] [variant=...] [deliberation=release]
+    dbfly-data stats data.root=DIR [data.split=train|test,unobject|all] [variant=...] [deliberation=release]
     dbfly-data preview data.root=DIR [preview.split=test preview.episode=3]
     dbfly-data export format=llamafactory data.root=DIR variant=full
 """
@@ -16,20 +16,37 @@ from .common import log, run_dir, run_hydra, split_command, write_json
 
 COMMANDS = ("generate", "stats", "preview", "export")
 ALL_SPLITS = ("train", "test", "unobject", "unscene")
+EVAL_SPLITS = ("test", "unobject", "unscene")  # data.split=all, as in dbfly-eval (conf/data)
 
 
-def _splits(cfg: DictConfig) -> list[str]:
-    s = cfg.data.split
-    if s == "all":
-        return list(ALL_SPLITS)
-    return [x.strip() for x in str(s).split(",")]
+def _split_list(s, all_means: tuple[str, ...]) -> list[str]:
+    return list(all_means) if s == "all" else [x.strip() for x in str(s).split(",") if x.strip()]
+
+
+def _on_command_line(key: str) -> bool:
+    from hydra.core.hydra_config import HydraConfig
+
+    return any(o.split("=", 1)[0].lstrip("+~") == key for o in HydraConfig.get().overrides.task)
+
+
+def _stats_splits(cfg: DictConfig) -> list[str]:
+    """data.split when given on the command line; else stats.splits (default: every split present).
+
+    data.split always has a value (train), so only an explicit one can mean "these splits"."""
+    if _on_command_line("data.split"):
+        return _split_list(cfg.data.split, EVAL_SPLITS)
+    want = cfg.stats.splits
+    if want == "present":
+        return [s for s in ALL_SPLITS if (Path(cfg.data.root) / s).is_dir()]
+    return _split_list(want, ALL_SPLITS)
 
 
 def _load(cfg: DictConfig, split: str):
     from ..data.uav_vln_fov import load_episodes
 
     _install_renderer(cfg)
-    eps = load_episodes(cfg.data.root, split, skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir)
+    eps = load_episodes(cfg.data.root, split, skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir,
+                        max_target_match_m=cfg.data.max_target_match_m)
     if eps.report.total_skipped or eps.report.warnings:
         log.warning("%s: %s", split, eps.report.summary())
     return eps
@@ -62,9 +79,7 @@ def cmd_stats(cfg: DictConfig) -> dict:
     variant = variant_from_config(cfg.variant)
     out = {"_config": {"variant": variant.name, "preset": cfg.deliberation.preset,
                        "overrides": OmegaConf.to_container(cfg.deliberation.overrides), "seed": cfg.seed}}
-    want = cfg.stats.splits
-    splits = [s for s in ALL_SPLITS if (Path(cfg.data.root) / s).is_dir()] if want == "present" else \
-        (list(ALL_SPLITS) if want == "all" else [x.strip() for x in str(want).split(",")])
+    splits = _stats_splits(cfg)
     if not splits:
         sys.exit(f"dbfly-data stats: no split directory under {cfg.data.root}")
     for split in splits:

@@ -22,6 +22,15 @@ SKIP_REASONS = (
     "non_finite_target",  # NaN/inf in mark.json's target position
     "unknown_cue",  # "It's ..." that is none of the four cues
     "missing_instruction",  # no (or an empty) instruction for the trajectory id
+    "duplicate_id",  # the id is in more than one scene of the split: every copy (none can be told right)
+    "target_too_far",  # mark.json's target farther than data.max_target_match_m from every spawn record
+    "invalid_spawn_record",  # the nearest spawn record was rejected (SPAWN_RECORD_REASONS): target unknown
+    "bad_image",  # a frame PNG that is truncated or does not decode
+)
+# Why a spawn-area record was rejected (counted per record, apart from the episodes).
+SPAWN_RECORD_REASONS = (
+    "bad_format",  # a field that is not a JSON number (strings, bools) or an asset that is not a string
+    "non_finite_spawn_record",  # NaN/inf in a numeric field: argmin over NaN would retarget the whole scene
 )
 # Counted but not fatal.
 WARNING_KINDS = (
@@ -60,7 +69,9 @@ class LoadReport:
     skipped: Counter = field(default_factory=Counter)
     warnings: Counter = field(default_factory=Counter)
     spawn_records_skipped: dict[str, int] = field(default_factory=dict)  # per scene, < 18 fields
-    messages: list[str] = field(default_factory=list)  # one line per skipped episode
+    # "Scene[i]" -> reason: keyed so that loads of several splits sharing a report count a record once
+    spawn_records_rejected: dict[str, str] = field(default_factory=dict)
+    messages: list[str] = field(default_factory=list)  # one line per skipped episode or rejected record
 
     @property
     def total_skipped(self) -> int:
@@ -69,6 +80,16 @@ class LoadReport:
     def skip(self, err: DatasetError) -> None:
         self.skipped[err.reason] += 1
         self.messages.append(str(err))
+
+    def reject_spawn_record(self, where: str, err: DatasetError) -> None:
+        if where not in self.spawn_records_rejected:
+            self.spawn_records_rejected[where] = err.reason
+            self.messages.append(str(err))
+
+    @property
+    def spawn_records_invalid(self) -> Counter:
+        """Rejected spawn-area records by reason."""
+        return Counter(self.spawn_records_rejected.values())
 
     def warn(self, kind: str, n: int = 1) -> None:
         if kind not in WARNING_KINDS:
@@ -84,6 +105,8 @@ class LoadReport:
             "skipped": {r: int(self.skipped.get(r, 0)) for r in _ordered(SKIP_REASONS, self.skipped)},
             "warnings": {k: int(self.warnings.get(k, 0)) for k in _ordered(WARNING_KINDS, self.warnings)},
             "spawn_records_skipped": dict(self.spawn_records_skipped),
+            "spawn_records_invalid": {r: int(self.spawn_records_invalid.get(r, 0))
+                                      for r in _ordered(SPAWN_RECORD_REASONS, self.spawn_records_invalid)},
             "messages": list(self.messages),
         }
 
@@ -96,6 +119,9 @@ class LoadReport:
         if n_spawn:
             per = ", ".join(f"{s}={n}" for s, n in sorted(self.spawn_records_skipped.items()) if n)
             lines.append(f"  spawn-area records with < 18 fields ignored: {n_spawn} ({per})")
+        if self.spawn_records_rejected:
+            per = ", ".join(f"{r}={n}" for r, n in sorted(self.spawn_records_invalid.items()))
+            lines.append(f"  spawn-area records rejected: {len(self.spawn_records_rejected)} ({per})")
         lines += [f"  - {m}" for m in self.messages[:20]]
         if len(self.messages) > 20:
             lines.append(f"  ... and {len(self.messages) - 20} more")

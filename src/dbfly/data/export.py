@@ -8,6 +8,7 @@ from typing import Sequence
 from ..prompting import llamafactory_user_text, system_prompt
 from .samples import SampleSet
 from .uav_vln_fov import load_frame_images
+from .validate import require_files
 
 FORMATS = ("llamafactory",)
 
@@ -37,7 +38,9 @@ def _frame_image_paths(ep, t: int, image_dir: Path, cache: dict, counts: dict) -
 
 
 def export_llamafactory(sample_set: SampleSet, episodes: Sequence, out_dir: str | Path, dataset_name: str) -> dict:
-    """Write <dataset_name>.json (messages, images) and its dataset_info.json entry."""
+    """Write <dataset_name>.json (messages, images) and its dataset_info.json entry.
+
+    Raises DatasetError (nothing written) when an image the records name does not exist."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     var = sample_set.variant
@@ -55,6 +58,8 @@ def export_llamafactory(sample_set: SampleSet, episodes: Sequence, out_dir: str 
             ],
             "images": _frame_image_paths(ep, s.t, out / "images", cache, counts),
         })
+    # A stored PNG may have gone since the load: write nothing rather than a dataset pointing at nothing.
+    require_files((p for r in records for p in r["images"]), "image")
     data_file = out / f"{dataset_name}.json"
     data_file.write_text(json.dumps(records, indent=1))
     info_path = out / "dataset_info.json"

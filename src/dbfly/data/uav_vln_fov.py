@@ -14,6 +14,7 @@ absent; when both exist and their frame counts differ the load report counts a
 from __future__ import annotations
 
 import json
+import zlib
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
@@ -22,14 +23,15 @@ import numpy as np
 from dbfly.data.episode import DIRECTIONS, SPLITS, Episode
 from dbfly.data.errors import SKIP_REASONS, WARNING_KINDS, DatasetError, LoadReport, UnknownCueError
 from dbfly.data.instructions import parse_instruction
-from dbfly.data.spawnarea import (SpawnRecord, anchor_points, load_spawnareas, nearest_anchor,
-                                  spawnarea_rows, write_json_atomic)
-from dbfly.geometry import normalize_quaternion
+from dbfly.data.spawnarea import (DEFAULT_MAX_TARGET_MATCH_M, SceneTargets, SpawnRecord, load_spawnareas,
+                                  match_target, raw_anchor, spawnarea_rows, write_json_atomic)
+from dbfly.data.validate import (MIN_FRAMES, check_frame_images, check_scene_file, check_trajectory,
+                                 duplicate_ids, frame_pose, json_vector, read_json)
 
 __all__ = [
     "DatasetError", "UnknownCueError", "LoadReport", "SKIP_REASONS", "WARNING_KINDS", "EpisodeList",
     "load_episodes", "read_trajectory", "write_episode", "write_meta", "load_frame_images",
-    "set_scene_renderer", "episode_dir",
+    "set_scene_renderer", "episode_dir", "check_trajectory", "MIN_FRAMES",
 ]
 
 MARK_FILE = "mark.json"
@@ -42,7 +44,6 @@ SCENE_FILE = "scene.json"
 META_DIR = "meta"
 INSTRUCTION_FILE = "instruction.json"
 SPAWN_FILE = "map_spawnarea_info.json"
-MIN_FRAMES = 2  # a sample needs a future frame (PROTOCOL.md section 2)
 
 SceneRenderer = Callable[[str, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 _scene_renderer: SceneRenderer | None = None
@@ -56,48 +57,21 @@ class EpisodeList(list):
 
 # ---------------------------------------------------------------- reading files
 
-def _read_json(path: Path) -> Any:
-    try:
-        with open(path, encoding="utf-8") as f:
-            return json.load(f)
-    except FileNotFoundError:
-        raise DatasetError("file not found", path, "missing_file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DatasetError(f"invalid or truncated JSON ({e})", path, "bad_json") from None
-
-
-def _vector(value: Any, n: int, what: str, path: Path | None) -> np.ndarray:
-    try:
-        v = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        v = None
-    if v is None or v.shape != (n,):
-        raise DatasetError(f"{what} must be {n} numbers, got {value!r}", path, "bad_format")
-    return v
-
-
 def read_mark(ep_dir: Path) -> tuple[str, np.ndarray]:
     """(object_name, target position) from mark.json."""
     path = ep_dir / MARK_FILE
-    mark = _read_json(path)
+    mark = read_json(path)
     try:
         raw_pos = mark["target"]["position"]
     except (KeyError, TypeError):
         raise DatasetError("missing target.position", path, "bad_format") from None
-    pos = _vector(raw_pos, 3, "target.position", path)
+    pos = json_vector(raw_pos, 3, "target.position", path)
     if not np.all(np.isfinite(pos)):
         raise DatasetError(f"non-finite target position {raw_pos!r}", path, "non_finite_target")
     name = mark.get("object_name", "")
     if not isinstance(name, str):
         raise DatasetError(f"object_name must be a string, got {name!r}", path, "bad_format")
     return name, pos
-
-
-def _frame_pose(frame: Any, i: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
-    if not isinstance(frame, dict) or "position" not in frame or "orientation" not in frame:
-        raise DatasetError(f"frame {i}: expected position and orientation", path, "bad_format")
-    return (_vector(frame["position"], 3, f"frame {i} position", path),
-            _vector(frame["orientation"], 4, f"frame {i} orientation", path))
 
 
 def _log_files(ep_dir: Path) -> list[Path]:
@@ -109,7 +83,7 @@ def _read_log(files: Sequence[Path]) -> tuple[list[tuple[np.ndarray, np.ndarray]
     """Poses of log/*.json sorted by their "frame" field (file name when absent)."""
     rows = []
     for f in files:
-        d = _read_json(f)
+        d = read_json(f)
         try:
             state = d["sensors"]["state"]
         except (KeyError, TypeError):
@@ -119,7 +93,7 @@ def _read_log(files: Sequence[Path]) -> tuple[list[tuple[np.ndarray, np.ndarray]
             frame = int(frame)
         except (TypeError, ValueError):
             raise DatasetError(f"frame index {frame!r} is not an integer", f, "bad_format") from None
-        rows.append((frame, _frame_pose(state, frame, f), f))
+        rows.append((frame, frame_pose(state, frame, f), f))
     rows.sort(key=lambda r: r[0])
     frames = [r[0] for r in rows]
     if len(set(frames)) != len(frames):
@@ -127,43 +101,15 @@ def _read_log(files: Sequence[Path]) -> tuple[list[tuple[np.ndarray, np.ndarray]
     return [r[1] for r in rows], [r[2] for r in rows]
 
 
-def check_trajectory(positions: np.ndarray, orientations: np.ndarray,
-                     paths: Sequence[Path] | Path | None = None) -> np.ndarray:
-    """Validate a trajectory; returns unit orientations. ``paths``: one file, or one per frame."""
-    def where(i: int) -> Path | None:
-        if isinstance(paths, (list, tuple)):
-            return paths[i] if i < len(paths) else None
-        return paths
-
-    pos = np.asarray(positions, dtype=np.float64)
-    ori = np.asarray(orientations, dtype=np.float64)
-    if pos.ndim != 2 or pos.shape[1] != 3 or ori.shape != (len(pos), 4):
-        raise DatasetError(f"trajectory shapes {pos.shape}, {ori.shape}; expected (T,3), (T,4)", where(0),
-                           "bad_format")
-    if len(pos) < MIN_FRAMES:
-        raise DatasetError(f"{len(pos)} frame(s); at least {MIN_FRAMES} are needed", where(0), "too_few_frames")
-    bad = ~(np.isfinite(pos).all(1) & np.isfinite(ori).all(1))
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise DatasetError(f"frame {i}: non-finite pose {pos[i].tolist()} {ori[i].tolist()}", where(i),
-                           "non_finite_pose")
-    try:
-        return normalize_quaternion(ori)
-    except ValueError:
-        i = int(np.argmin(np.linalg.norm(ori, axis=1)))
-        raise DatasetError(f"frame {i}: orientation {ori[i].tolist()} has zero norm", where(i),
-                           "zero_quaternion") from None
-
-
 def read_trajectory(ep_dir: str | Path) -> tuple[np.ndarray, np.ndarray, str, int]:
     """(positions (T,3), unit orientations (T,4) [x,y,z,w], source file name, number of log files)."""
     ep_dir = Path(ep_dir)
     merged, logs = ep_dir / MERGED_FILE, _log_files(ep_dir)
     if merged.exists():
-        data = _read_json(merged)
+        data = read_json(merged)
         if not isinstance(data, dict) or not isinstance(data.get(TRAJECTORY_KEY), list):
             raise DatasetError(f"missing list {TRAJECTORY_KEY!r}", merged, "bad_format")
-        poses = [_frame_pose(fr, i, merged) for i, fr in enumerate(data[TRAJECTORY_KEY])]
+        poses = [frame_pose(fr, i, merged) for i, fr in enumerate(data[TRAJECTORY_KEY])]
         paths: Sequence[Path] | Path = merged
         source = MERGED_FILE
     elif logs:
@@ -194,33 +140,48 @@ def _split_dir(root: Path, split: str) -> Path:
     return d
 
 
-def _load_meta(meta_dir: Path) -> tuple[dict[str, Any], dict[str, list[SpawnRecord]], dict[str, int]]:
-    """instruction.json is required; map_spawnarea_info.json is optional (targets then fall back)."""
+def _load_meta(meta_dir: Path, report: LoadReport,
+               skip_invalid: bool) -> tuple[dict[str, Any], dict[str, SceneTargets]]:
+    """instruction.json is required; map_spawnarea_info.json is optional (targets then fall back).
+
+    A bad spawn record is an error; with skip_invalid it is counted and left out, and its anchor,
+    when finite, kept so that episodes matching it are skipped rather than retargeted."""
     instr_path = meta_dir / INSTRUCTION_FILE
-    instructions = _read_json(instr_path)
+    instructions = read_json(instr_path)
     if not isinstance(instructions, dict):
         raise DatasetError("expected an object {trajectory-uuid: instruction}", instr_path, "bad_format")
+    rejected: dict[str, list[tuple[str, np.ndarray]]] = {}
+
+    def reject(scene: str, i: int, row: Sequence[Any], err: DatasetError) -> None:
+        report.reject_spawn_record(f"{scene}[{i}]", err)
+        anchor = raw_anchor(row)
+        if anchor is not None:
+            rejected.setdefault(scene, []).append((f"{scene}[{i}]", anchor))
+
     spawn_path = meta_dir / SPAWN_FILE
-    records, skipped = load_spawnareas(spawn_path) if spawn_path.exists() else ({}, {})
-    return instructions, records, skipped
+    records, skipped = (load_spawnareas(spawn_path, on_invalid=reject if skip_invalid else None)
+                        if spawn_path.exists() else ({}, {}))
+    report.spawn_records_skipped.update(skipped)
+    return instructions, {s: SceneTargets(r, rejected.get(s, [])) for s, r in records.items()}
 
 
-def _resolve(records: Sequence[SpawnRecord], anchors: np.ndarray, mark_pos: np.ndarray,
+def _resolve(targets: SceneTargets, mark_pos: np.ndarray, mark_path: Path, max_m: float | None,
              extras: dict, warnings: list[str]) -> np.ndarray:
     """Metric target: the nearest spawn record's object position, else mark.json's (counted)."""
     extras["mark_target_position"] = mark_pos
-    if len(records) == 0:
+    match = match_target(targets, mark_pos, max_m, mark_path)
+    if match is None:
         warnings.append("target_fallback")
         return mark_pos.copy()
-    idx, dist = nearest_anchor(anchors, mark_pos)
-    rec = records[int(idx)]
-    extras.update(target_record_index=int(idx), target_match_distance=float(dist), target_asset=rec.asset,
+    idx, dist = match
+    rec = targets.records[idx]
+    extras.update(target_record_index=idx, target_match_distance=dist, target_asset=rec.asset,
                   target_record=rec)  # the whole record: the AirSim backend spawns the asset from it
     return rec.object_position.copy()
 
 
 def _load_one(ep_dir: Path, split: str, scene: str, instructions: dict, instr_path: Path,
-              records: Sequence[SpawnRecord], anchors: np.ndarray) -> tuple[Episode, list[str]]:
+              targets: SceneTargets, max_m: float | None) -> tuple[Episode, list[str]]:
     warnings: list[str] = []
     raw = instructions.get(ep_dir.name)
     if not isinstance(raw, str) or not raw.strip():
@@ -240,47 +201,60 @@ def _load_one(ep_dir: Path, split: str, scene: str, instructions: dict, instr_pa
     if source == MERGED_FILE and n_logs and n_logs != len(positions):
         warnings.append("trajectory_length_mismatch")
     extras: dict[str, Any] = {"trajectory_source": source, "cue_found": parsed.cue_found}
-    for key, name in (("front_dir", FRONT_DIR), ("down_dir", DOWN_DIR)):
-        if (ep_dir / name).is_dir():
-            extras[key] = str(ep_dir / name)
+    views = [ep_dir / name for name in (FRONT_DIR, DOWN_DIR)]
+    if all(d.is_dir() for d in views):  # the stored PNGs are what load_frame_images reads
+        check_frame_images(views, len(positions))
+    for key, d in zip(("front_dir", "down_dir"), views):
+        if d.is_dir():
+            extras[key] = str(d)
     if (ep_dir / SCENE_FILE).is_file():
+        check_scene_file(ep_dir / SCENE_FILE)
         extras["scene_path"] = str(ep_dir / SCENE_FILE)
-    target = _resolve(records, anchors, mark_pos, extras, warnings)
+    target = _resolve(targets, mark_pos, ep_dir / MARK_FILE, max_m, extras, warnings)
     ep = Episode(id=ep_dir.name, split=split, scene=scene, raw_instruction=raw, instruction=parsed.instruction,
                  prior=parsed.prior, target_position=target, positions=positions, orientations=orientations,
                  object_name=object_name, root=str(ep_dir), extras=extras)
     return ep, warnings
 
 
+def _duplicate_error(ep_id: str, split: str, paths: list[Path]) -> DatasetError:
+    return DatasetError(f"episode id {ep_id} is in {len(paths)} scenes of split {split}: "
+                        + ", ".join(map(str, paths)), paths[0], "duplicate_id")
+
+
 def load_episodes(root: str | Path, split: str, *, skip_invalid: bool = False, meta_dir: str | Path | None = None,
-                  report: LoadReport | None = None, scenes: Iterable[str] | None = None) -> EpisodeList:
+                  report: LoadReport | None = None, scenes: Iterable[str] | None = None,
+                  max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M) -> EpisodeList:
     """Episodes of one split, sorted by scene then id; ``.report`` holds the LoadReport.
 
     A corrupt episode raises DatasetError naming its file; with ``skip_invalid`` it is
     skipped and counted by reason instead. Problems with the split or the meta files
-    are always raised.
+    are always raised. Ids must be unique in the split (records are keyed by split and id).
+    ``max_target_match_m`` (data.max_target_match_m; None: no limit) bounds the distance
+    from mark.json's target to the spawn record it is matched to.
     """
     root = Path(root)
     report = report if report is not None else LoadReport()
     split_dir = _split_dir(root, split)
     meta = Path(meta_dir) if meta_dir is not None else root / META_DIR
-    instructions, spawn, spawn_skipped = _load_meta(meta)
+    instructions, spawn = _load_meta(meta, report, skip_invalid)
     report.splits.append(split)
-    report.spawn_records_skipped.update(spawn_skipped)
     present = _listdirs(split_dir)
     wanted = present if scenes is None else sorted(set(scenes))
     missing = [s for s in wanted if s not in present]
     if missing:
         raise DatasetError(f"scene(s) {', '.join(missing)} not in split; present: {', '.join(present) or 'none'}",
                            split_dir, "missing_file")
+    dups = duplicate_ids(split_dir, present, _listdirs)
     out = EpisodeList()
     for scene in wanted:
-        records = spawn.get(scene, [])
-        anchors = anchor_points(records)
+        targets = spawn.get(scene) or SceneTargets()
         for ep_id in _listdirs(split_dir / scene):
             try:
+                if ep_id in dups:
+                    raise _duplicate_error(ep_id, split, dups[ep_id])
                 ep, warnings = _load_one(split_dir / scene / ep_id, split, scene, instructions,
-                                         meta / INSTRUCTION_FILE, records, anchors)
+                                         meta / INSTRUCTION_FILE, targets, max_target_match_m)
             except DatasetError as e:
                 if not skip_invalid:
                     raise
@@ -308,8 +282,11 @@ def _read_png(path: Path) -> np.ndarray:
 
     if not path.is_file():
         raise DatasetError("image not found", path, "missing_file")
-    with Image.open(path) as im:
-        return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    try:
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"), dtype=np.uint8)
+    except (OSError, SyntaxError, ValueError, EOFError, zlib.error) as e:  # Pillow's errors for a damaged file
+        raise DatasetError(f"unreadable PNG ({type(e).__name__}: {e})", path, "bad_image") from None
 
 
 def load_frame_images(episode: Episode, t: int) -> tuple[np.ndarray, np.ndarray]:
@@ -375,7 +352,9 @@ def write_episode(root: str | Path, episode: Episode, *, images: Sequence[tuple[
     pos = np.asarray(episode.positions, dtype=np.float64)
     if mark_position is None:
         mark_position = episode.extras.get("mark_target_position", episode.target_position)
-    mark = _vector(mark_position, 3, f"episode {episode.id}: mark position", None)
+    mark = np.asarray(mark_position, dtype=np.float64)
+    if mark.shape != (3,):
+        raise ValueError(f"episode {episode.id}: mark position must be 3 numbers, got {mark_position!r}")
     if not np.all(np.isfinite(mark)) or not np.all(np.isfinite(episode.target_position)):
         raise ValueError(f"episode {episode.id}: non-finite target position")
     ep = episode_dir(root, episode.split, episode.scene, episode.id)
@@ -405,14 +384,14 @@ def write_meta(root: str | Path, instructions: dict[str, str],
     """Merge into meta/instruction.json (by id) and map_spawnarea_info.json (by scene); returns meta dir."""
     meta = Path(meta_dir) if meta_dir is not None else Path(root) / META_DIR
     instr_path, spawn_path = meta / INSTRUCTION_FILE, meta / SPAWN_FILE
-    merged = _read_json(instr_path) if instr_path.exists() else {}
+    merged = read_json(instr_path) if instr_path.exists() else {}
     if not isinstance(merged, dict):
         raise DatasetError("expected an object {trajectory-uuid: instruction}", instr_path, "bad_format")
     merged.update(instructions)
     write_json_atomic(instr_path, merged)
     if spawnareas is not None:
         # Existing scenes keep their raw rows (short records included); given scenes are replaced.
-        rows = _read_json(spawn_path) if spawn_path.exists() else {}
+        rows = read_json(spawn_path) if spawn_path.exists() else {}
         if not isinstance(rows, dict):
             raise DatasetError("expected an object {scene: [record, ...]}", spawn_path, "bad_format")
         rows.update(spawnarea_rows(spawnareas))

@@ -1,21 +1,29 @@
 """Serving procedural episodes' images from their scene.json (lazy rendering)."""
 from __future__ import annotations
 
-import json
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
+from ..data.errors import DatasetError
+from ..data.validate import read_json
 from .world import World
 
 
 @lru_cache(maxsize=64)
 def load_scene(scene_path: str) -> tuple[World, dict]:
-    """(world, metadata) of a scene.json; cached since every frame of an episode shares it."""
-    d = json.loads(Path(scene_path).read_text())
+    """(world, metadata) of a scene.json; cached since every frame of an episode shares it.
+
+    A missing, truncated or malformed file is a DatasetError naming it."""
+    d = read_json(Path(scene_path))
+    if not isinstance(d, dict):
+        raise DatasetError("expected a scene object", scene_path, "bad_format")
     meta = {k: d.pop(k) for k in ("target_object_id", "scene_name") if k in d}
-    return World.from_dict(d), meta
+    try:
+        return World.from_dict(d), meta
+    except (KeyError, TypeError, ValueError) as e:
+        raise DatasetError(f"not a valid scene ({type(e).__name__}: {e})", scene_path, "bad_format") from None
 
 
 def scene_renderer(size: int = 128):
