@@ -267,3 +267,78 @@ def test_retry_on_locked_only(monkeypatch):
     with pytest.raises(ValueError):
         ml._retry(broken)
     assert len(calls) == 1
+
+
+# ------------------------------------------------------- jobs.py: the configured experiment
+def _job_cfg(log_dir, experiment, name, study=None, sweep_dir=None):
+    """The nodes of a dbfly-train config that JobTracker / SweepCallback read."""
+    d = {"seed": 0, "job_name": name, "variant": {**FLAGS, "fields": list(FLAGS["fields"])},
+         "tracking": {"enabled": True, "uri": None, "log_dir": str(log_dir), "experiment": experiment,
+                      "recordings_max": 0}}
+    if study is not None:
+        d["study"] = study
+    if sweep_dir is not None:
+        d["hydra"] = {"sweep": {"dir": str(sweep_dir)}}
+    return OmegaConf.create(d)
+
+
+def _experiment_names(uri):
+    return {e.experiment_id: e.name for e in MlflowClient(uri).search_experiments()}
+
+
+def test_standalone_job_lands_in_configured_experiment(tmp_path, monkeypatch):
+    from dbfly.tracking import jobs
+
+    monkeypatch.delenv(jobs.PARENT_ENV, raising=False)
+    monkeypatch.setattr(jobs, "_sweep_dir", lambda: None)
+    logs = tmp_path / "logs"
+    MlflowClient(ml.tracking_uri(None, logs)).create_experiment("other")  # ids are not 0 / 1 by luck
+    d, _ = make_job_dir(tmp_path, "job", {"test": [True, False]})
+    tracker = jobs.JobTracker(_job_cfg(logs, "my-study", "full-seed0"), d)
+    tracker.finish(ok=True)
+    names = _experiment_names(tracker.uri)
+    run = MlflowClient(tracker.uri).get_run(tracker.run_id)
+    assert names[run.info.experiment_id] == "my-study" and run.info.status == "FINISHED"
+    assert sorted(names.values()) == ["Default", "my-study", "other"]
+
+
+def test_sweep_jobs_land_in_configured_experiment(tmp_path, monkeypatch):
+    from dbfly.tracking import jobs
+
+    monkeypatch.delenv(jobs.PARENT_ENV, raising=False)
+    logs, sweep = tmp_path / "logs", tmp_path / "sweep"
+    cb = jobs.SweepCallback()
+    cb.on_multirun_start(_job_cfg(logs, "demo", None, study="demo", sweep_dir=sweep))
+    monkeypatch.setattr(jobs, "_sweep_dir", lambda: sweep)  # what HydraConfig says inside a multirun job
+    kids = []
+    for k in range(2):
+        d, _ = make_job_dir(tmp_path / "jobs", f"j{k}", {"test": [True]})
+        t = jobs.JobTracker(_job_cfg(logs, "demo", f"full-seed{k}", study="demo"), d)
+        t.finish(ok=True)
+        kids.append(t.run_id)
+    cb.on_multirun_end(None)
+    uri = ml.tracking_uri(None, logs)
+    client, names = MlflowClient(uri), _experiment_names(uri)
+    parent = ml.read_parent_marker(sweep)
+    for rid in [parent, *kids]:
+        assert names[client.get_run(rid).info.experiment_id] == "demo"
+    assert sorted(names.values()) == ["Default", "demo"]
+    assert sorted(r.info.run_name for r in _children(client, parent)) == ["full-seed0", "full-seed1"]
+
+
+def test_train_multirun_lands_in_configured_experiment(tiny_bench, tmp_path):
+    """dbfly-train end to end (two baseline jobs, nothing trained): Hydra's callback and the jobs."""
+    import subprocess
+    import sys
+
+    logs, sweep = tmp_path / "logs", tmp_path / "sweep"
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "+job=fixed,random", f"data.root={tiny_bench}",
+                        f"paths.log_dir={logs}", f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.sweep.dir={sweep}",
+                        "model.pretrain.enabled=false", "eval.max_steps=3", "train.eval_splits=test", "+study=e2e",
+                        "threads=1", "eval.progress=false", "--multirun"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    uri = ml.tracking_uri(None, logs)
+    client, names = MlflowClient(uri), _experiment_names(uri)
+    runs = client.search_runs(list(names))
+    assert sorted(r.info.run_name for r in runs) == ["e2e", "fixed", "random"]
+    assert {names[r.info.experiment_id] for r in runs} == {"e2e"} and sorted(names.values()) == ["Default", "e2e"]

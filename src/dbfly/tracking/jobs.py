@@ -33,11 +33,11 @@ class JobTracker:
 
         t = cfg.tracking
         self.uri = ml.tracking_uri(t.uri, t.log_dir)
-        exp = ml.get_or_create_experiment(self.uri, str(t.experiment))
         sweep = _sweep_dir()
         parent = os.environ.get(PARENT_ENV) or (ml.read_parent_marker(sweep) if sweep else None)
         name = cfg.get("job_name") or f"{cfg.variant.name}-seed{cfg.seed}"
-        self.run_id = ml.start_job_run(self.uri, exp, str(name), parent_run_id=parent,
+        # start_job_run / create_parent_run take the experiment's name, not its id
+        self.run_id = ml.start_job_run(self.uri, str(t.experiment), str(name), parent_run_id=parent,
                                        tags={"dbfly.job": str(name), "dbfly.run_dir": str(out)})
         log.info("MLflow run %s (parent %s) at %s", self.run_id, parent, self.uri)
 
@@ -84,10 +84,9 @@ class SweepCallback(_HydraCallback):
 
         t = config.tracking
         uri = ml.tracking_uri(t.uri, t.log_dir)
-        exp = ml.get_or_create_experiment(uri, str(t.experiment))
         sweep = Path(config.hydra.sweep.dir)
         name = config.get("study") or sweep.name
-        run_id = ml.create_parent_run(uri, exp, str(name), tags={"dbfly.sweep_dir": str(sweep)})
+        run_id = ml.create_parent_run(uri, str(t.experiment), str(name), tags={"dbfly.sweep_dir": str(sweep)})
         ml.write_parent_marker(sweep, run_id)
         self._parent = (uri, run_id)
         log.info("MLflow parent run %s for sweep %s", run_id, sweep)

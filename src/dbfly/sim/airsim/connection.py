@@ -23,8 +23,16 @@ def _import_client():
 
 
 def close_rpc_client(session) -> None:
-    """Close a msgpackrpc.Client and stop the 1 s timeout tick it registered on the thread's loop
-    (a closed client's tick would otherwise outlive it)."""
+    """Close a msgpackrpc.Client so that it stays closed, and stop the 1 s timeout tick it
+    registered on the thread's loop (a closed client's tick would otherwise outlive it).
+
+    rpc-msgpack 0.6 reconnects a closed client: the socket's read loop ends with an error that
+    its connect() takes for a failed connect, and the transport retries while under its reconnect
+    limit (close() resets the count), leaving an idle connection open for good. No retries left:
+    the closed socket stays closed."""
+    transport = getattr(session, "_transport", None)
+    if transport is not None and hasattr(transport, "_reconnect_limit"):
+        transport._reconnect_limit = 0
     try:
         session.close()
     finally:

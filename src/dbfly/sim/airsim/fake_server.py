@@ -13,7 +13,8 @@ Faults are injected on demand with the control call `fake_inject({"fault": ..., 
 "count": n, "after": k, ...})`: delay (past the client's timeout), drop (close the connection),
 malformed (a reply of the wrong shape), crash (the process exits), error (an RPC error reply),
 and for moveOnPath stall (the vehicle does not move) and slow (wall-clock progress at `rate`
-simulated seconds per second). `fake_calls()` returns every call received, in order."""
+simulated seconds per second). `fake_calls()` returns every call received, in order.
+Only the dispatchers' public methods are served (fake_rpc.py); any other name is an RPC error."""
 from __future__ import annotations
 
 import argparse
@@ -30,10 +31,8 @@ import numpy as np
 from dbfly.geometry import yaw_to_quat
 
 from .fake_faults import Faults
+from .fake_rpc import serve
 from .fake_world import FakeWorld
-
-RESPONSE = 1  # msgpack-rpc message type
-CONTROL_PREFIX = "fake_"
 
 
 def _vec(v: dict) -> np.ndarray:
@@ -49,7 +48,8 @@ def _q(q) -> dict:  # q is x,y,z,w
 
 
 class FakeAirSim:
-    """The dispatcher: one multirotor in a FakeWorld. Method names are AirSim's RPC names."""
+    """The dispatcher: one multirotor in a FakeWorld. Its public methods are the RPCs served
+    (AirSim's names, and the fake_* control calls); helpers stay private."""
 
     def __init__(self, world: FakeWorld, faults: Sequence[dict] = ()):
         self.world, self.faults = world, Faults(faults)
@@ -200,7 +200,7 @@ class FakeAirSim:
         return out
 
     # ---------------------------------------------------------- fault helper
-    def corrupt(self, method: str, result: Any) -> Any:
+    def _corrupt(self, method: str, result: Any) -> Any:
         if method == "simGetImages" and isinstance(result, list) and result:
             result[0]["image_data_uint8"] = result[0]["image_data_uint8"][: len(result[0]["image_data_uint8"]) // 2]
             return result
@@ -232,7 +232,8 @@ class FakeAirSim:
 
 
 class FakeSceneServer:
-    """The released scene server's calls; each (scene, gpu) item becomes a fake AirSim process."""
+    """The released scene server's calls (its public methods); each (scene, gpu) item becomes a
+    fake AirSim process."""
 
     def __init__(self, image_size: Sequence[int], worlds: dict | None = None):
         self.image_size, self.worlds = list(image_size), dict(worlds or {})
@@ -270,7 +271,7 @@ class FakeSceneServer:
         self._kill_all()
         return True
 
-    def corrupt(self, method, result):
+    def _corrupt(self, method, result):
         return "garbage"
 
     def fake_history(self):
@@ -288,77 +289,7 @@ class FakeSceneServer:
         return self.calls
 
 
-# ------------------------------------------------------------------ serving
-def serve(dispatcher, port: int = 0) -> None:
-    """Serve ``dispatcher`` on 127.0.0.1:port (0: a free port) until the parent goes away."""
-    import msgpackrpc
-    from msgpackrpc.compat import force_str
-    from msgpackrpc.transport import tcp
-    from tornado import ioloop, netutil
-
-    class FaultServer(msgpackrpc.Server):
-        async def on_request(self, sendable, msgid, method, param):
-            method = force_str(method)
-            if not method.startswith(CONTROL_PREFIX):
-                dispatcher.calls.append([method, list(param)])
-            fault = None if method.startswith(CONTROL_PREFIX) or not hasattr(dispatcher, "faults") else \
-                dispatcher.faults.take(method, ("delay", "drop", "malformed", "crash", "error"))
-            kind = fault["fault"] if fault else None
-            if kind == "crash":
-                os._exit(3)  # the scene process dies mid-call, as a crashed Unreal binary does
-            if kind == "drop":
-                sendable.close()
-                return
-            if kind == "delay":
-                await asyncio.sleep(float(fault.get("seconds", 5.0)))
-            error, result = None, None
-            try:
-                if kind == "error":
-                    raise RuntimeError(str(fault.get("message", f"injected error in {method}")))
-                if not hasattr(dispatcher, method):
-                    raise AttributeError(f"'{method}' method not found")
-                result = getattr(dispatcher, method)(*param)
-                if kind == "malformed":
-                    result = dispatcher.corrupt(method, result)
-            except Exception as e:  # noqa: BLE001 - an RPC error reply, as the real server sends
-                error = str(e)
-            if isinstance(result, asyncio.Future):  # a path flight answers when it ends
-                asyncio.ensure_future(self._later(sendable, msgid, result))
-                return
-            await self._send(sendable, msgid, error, result)
-
-        async def _later(self, sendable, msgid, fut):
-            await self._send(sendable, msgid, None, await fut)
-
-        @staticmethod
-        async def _send(sendable, msgid, error, result):
-            try:
-                await sendable.send_message([RESPONSE, msgid, error, result])
-            except Exception:  # noqa: BLE001 - the client went away (e.g. it timed out and reconnected)
-                pass
-
-    class Transport:
-        def __init__(self, server):
-            self._server = server
-
-    loop = msgpackrpc.Loop()
-    server = FaultServer(dispatcher, loop=loop)
-    mp = tcp.MessagePackServer(Transport(server))
-    socks = netutil.bind_sockets(port, "127.0.0.1")
-    mp.add_sockets(socks)
-    parent = os.getppid()
-
-    def watch_parent():  # no orphans: a fake scene dies with whoever started it
-        if os.getppid() != parent:
-            if hasattr(dispatcher, "_kill_all"):
-                dispatcher._kill_all()
-            os._exit(0)
-
-    ioloop.PeriodicCallback(watch_parent, 300).start()
-    print(f"LISTENING {socks[0].getsockname()[1]}", flush=True)
-    loop.start()
-
-
+# ------------------------------------------------------------------ launching
 def launch_fake_airsim(image_size: Sequence[int] = (64, 64), *, boxes: Sequence[dict] = (),
                        faults: Sequence[dict] = (), scene: str = "", port: int = 0,
                        role: str = "airsim") -> tuple[subprocess.Popen, int]:
