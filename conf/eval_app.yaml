@@ -2,7 +2,13 @@
 defaults:
   - config
   - model: tiny  # used by policy=vlm (model.path=<checkpoint> for a real one)
+  - tracking: mlflow  # one MLflow run per evaluation, as dbfly-train's jobs (tracking=none: off)
   - _self_
 
 data:
   split: all  # test, unobject and unscene
+
+hydra:
+  callbacks:
+    mlflow_sweep:  # a multirun's parent MLflow run, as in dbfly-train
+      _target_: dbfly.tracking.jobs.SweepCallback

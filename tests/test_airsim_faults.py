@@ -175,7 +175,7 @@ def test_cli_eval_sim_airsim_on_uav_vln_fov(tmp_path):
     write_dataset(tmp_path / "data")
     with fake_process() as (_, port, ctl):
         ctl("fake_inject", {"fault": "malformed", "method": "getMultirotorState", "after": 3})
-        r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "data=uav_vln_fov", f"data.root={tmp_path / 'data'}",
+        r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "data=uav_vln_fov", f"data.root={tmp_path / 'data'}",
                             "data.split=test", "sim=airsim", f"sim.endpoints=[127.0.0.1:{port}]", "sim.rpc_timeout_s=1",
                             "policy=expert", "eval.progress=false", "eval.rerun=none", "eval.n_boot=10",
                             f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True)
@@ -243,7 +243,7 @@ def test_cli_eval_vlm_checkpoint_with_release_deliberation_on_airsim(tmp_path):
     model_dir = ensure_tiny_model(tmp_path / "cache", seed=0, image_size=64)
     write_dataset(tmp_path / "data")
     with fake_process(image_size=(96, 96)) as (_, port, ctl):
-        r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "data=uav_vln_fov", f"data.root={tmp_path / 'data'}",
+        r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "data=uav_vln_fov", f"data.root={tmp_path / 'data'}",
                             "data.split=test", "sim=airsim", f"sim.endpoints=[127.0.0.1:{port}]", "sim.image_size=[96,96]",
                             "policy=vlm", f"model.path={model_dir}", "deliberation=release", "policy.decoding=constrained",
                             "eval.max_steps=2", "eval.progress=false", "eval.rerun=none", "eval.n_boot=10",

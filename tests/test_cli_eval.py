@@ -7,7 +7,10 @@ import pytest
 
 
 def dbfly_eval(*args):
-    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", *args], capture_output=True, text=True)
+    cmd = list(args[:1]) if args and args[0] in ("metrics", "compare") else []
+    rest = list(args[len(cmd):])
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", *cmd, "tracking=none", *rest], capture_output=True,
+                       text=True)
     assert r.returncode == 0, r.stdout + r.stderr
     return r.stdout
 

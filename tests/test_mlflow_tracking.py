@@ -342,3 +342,28 @@ def test_train_multirun_lands_in_configured_experiment(tiny_bench, tmp_path):
     runs = client.search_runs(list(names))
     assert sorted(r.info.run_name for r in runs) == ["e2e", "fixed", "random"]
     assert {names[r.info.experiment_id] for r in runs} == {"e2e"} and sorted(names.values()) == ["Default", "e2e"]
+
+
+def test_eval_runs_are_tracked_in_the_configured_experiment(tiny_bench, tmp_path):
+    """dbfly-eval: one MLflow run per evaluation, with its metrics; tracking=none writes nothing."""
+    import subprocess
+    import sys
+
+    logs = tmp_path / "logs"
+    base = [sys.executable, "-m", "dbfly.cli.eval", "policy=random", f"data.root={tiny_bench}", "data.split=test",
+            f"paths.log_dir={logs}", "eval.rerun=none", "eval.progress=false", "eval.n_boot=10"]
+    r = subprocess.run(base + ["tracking.experiment=evals", f"hydra.run.dir={tmp_path / 'run'}"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    uri = ml.tracking_uri(None, logs)
+    names = _experiment_names(uri)
+    runs = MlflowClient(uri).search_runs(list(names))
+    assert [x.info.run_name for x in runs] == ["eval-random-seed42"] and names[runs[0].info.experiment_id] == "evals"
+    assert runs[0].info.status == "FINISHED" and runs[0].data.tags["dbfly.app"] == "dbfly-eval"
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    logged = {k: v for k, v in runs[0].data.metrics.items() if "SR" in k and "test" in k}
+    assert metrics["test"]["SR"] in logged.values()
+    r = subprocess.run(base + ["tracking=none", f"paths.log_dir={tmp_path / 'off'}", f"hydra.run.dir={tmp_path / 'r2'}"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert not (tmp_path / "off").exists()

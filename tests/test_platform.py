@@ -45,7 +45,7 @@ def test_every_job_composes(job):
         assert cfg.policy.name == job
     else:
         assert cfg.policy.name == "vlm"
-        assert cfg.variant.name == ("full" if job in ("zero_shot", "full_random_init", "full_dagger") else job)
+        assert cfg.variant.name == ("full" if job in ("zero_shot", "full_random_init", "full_dagger", "full_lr1e-3") else job)
     assert cfg.train.enabled == (job != "zero_shot")
     # the learner's levers differ from the full job in their lever only
     assert cfg.model.pretrain.enabled == (job != "full_random_init")

@@ -28,7 +28,7 @@ def sim():
 
 def dbfly_eval(*args, timeout=300):
     """(returncode, stdout + stderr); a timeout guards the probes that used to spin forever."""
-    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", *args], capture_output=True, text=True,
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", *args], capture_output=True, text=True,
                        timeout=timeout)
     return r.returncode, r.stdout + r.stderr
 

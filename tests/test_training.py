@@ -293,7 +293,7 @@ def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
     with torch.no_grad():
         inputs = model_inputs(batch)
         torch.testing.assert_close(with_adapter(**inputs).logits, m_merged(**inputs).logits, atol=1e-4, rtol=1e-4)
-    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "policy=vlm", f"model.path={merged}", "deliberation=release",
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "policy=vlm", f"model.path={merged}", "deliberation=release",
                         "data.split=test", f"data.root={tiny_bench}", "eval.max_steps=1", "eval.rerun=none",
                         "eval.progress=false", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]

@@ -51,6 +51,14 @@ _SIM_CONNECTION_KEYS = ("factory", "endpoints", "scene_servers", "scene_ip", "gp
                         "scene_server_timeout_s")
 
 
+def eval_job_name(cfg: DictConfig) -> str:
+    """The MLflow run name of an evaluation: policy (+ variant for a VLM, + stop) and seed."""
+    name = cfg.policy.name + (f"-{cfg.variant.name}" if cfg.policy.name == "vlm" else "")
+    if cfg.get("stop") is not None:
+        name += "+" + cfg.stop._target_.rsplit(".", 1)[-1]
+    return f"eval-{name}-seed{cfg.seed}"
+
+
 def model_identity(cfg: DictConfig, weights: str | None = None) -> dict | None:
     """Content hashes of the evaluated weights: a trained job's export, or model.path (+ adapter)."""
     from ..evaluation.run_guard import weights_identity
@@ -80,7 +88,7 @@ def run_fingerprint(cfg: DictConfig, splits, model: dict | None) -> dict:
             "eval": {k: plain(cfg.eval[k]) for k in _FP_EVAL_KEYS},
             "data": {"root": str(Path(cfg.data.root).resolve()), "splits": list(splits),
                      "meta_dir": None if cfg.data.meta_dir is None else str(Path(cfg.data.meta_dir).resolve()),
-                     "skip_invalid": bool(cfg.data.skip_invalid)},
+                     "skip_invalid": bool(cfg.data.skip_invalid), "max_target_match_m": cfg.data.max_target_match_m},
             "seed": int(cfg.seed)}
 
 
@@ -109,14 +117,24 @@ def task(cfg: DictConfig):
         metrics = metrics_from_run(out, cfg.eval.protocol, int(cfg.eval.n_boot), int(cfg.seed))
         write_metrics(out, metrics)
     else:
+        from ..tracking.jobs import JobTracker
+
         settings = build_settings(cfg)  # refused by key before a model loads or a simulator starts
         splits = resolve_splits(cfg.data.split)
-        policy = build_policy(cfg)
-        metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, splits, out, settings,
-                           thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
-                           meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
-                           n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed),
-                           fingerprint=run_fingerprint(cfg, splits, model_identity(cfg)), resume=str(cfg.eval.resume))
+        write_json(out / "config.json", OmegaConf.to_container(cfg, resolve=True))
+        tracker = JobTracker.from_config(cfg, out, name=eval_job_name(cfg), app="dbfly-eval")
+        try:
+            policy = build_policy(cfg)
+            metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, splits, out, settings,
+                               thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
+                               meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
+                               n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed),
+                               fingerprint=run_fingerprint(cfg, splits, model_identity(cfg)),
+                               resume=str(cfg.eval.resume), max_target_match_m=cfg.data.max_target_match_m)
+            tracker.finish(ok=True)
+        except BaseException:
+            tracker.finish(ok=False)
+            raise
     write_json(out / "config.json", OmegaConf.to_container(cfg, resolve=True))
     print(f"policy: {cfg.policy.name}" + (f" + stop={cfg.stop._target_.rsplit('.', 1)[-1]}" if cfg.get("stop") else ""))
     print_table(metrics)

@@ -70,7 +70,7 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          max_train_samples=t.max_train_samples, max_val_samples=t.max_val_samples,
                          num_workers=int(t.num_workers), skip_invalid=bool(cfg.data.skip_invalid),
                          meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals),
-                         prefetch_workers=int(t.prefetch_workers))
+                         prefetch_workers=int(t.prefetch_workers), max_target_match_m=cfg.data.max_target_match_m)
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing),
                          decision_weight=float(t.decision_weight))
@@ -168,14 +168,15 @@ def cmd_train(cfg: DictConfig) -> dict:
                                thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
                                meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
                                n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed), fingerprint=fp,
-                               resume=str(cfg.eval.resume))
+                               resume=str(cfg.eval.resume), max_target_match_m=cfg.data.max_target_match_m)
             summary["metrics"] = {k: {m: v.get(m) for m in ("SR", "OSR", "NE", "SPL")} for k, v in metrics.items()}
             summary["policy_stats"] = dict(getattr(policy, "stats", {}))
         if cfg.train.get("val_closed_loop") and summary.get("data", {}).get("val_episodes"):
             # closed-loop SR on the held-out validation episodes of train: the search objective
             val = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], out / "val_closed_loop", settings,
                            thresholds=cfg.deliberation.preset, progress=False, protocol=cfg.eval.protocol,
-                           n_boot=200, seed=int(cfg.seed), only_ids={"train": set(summary["data"]["val_episodes"])})
+                           n_boot=200, seed=int(cfg.seed), only_ids={"train": set(summary["data"]["val_episodes"])},
+                           max_target_match_m=cfg.data.max_target_match_m)
             summary["val_SR"], summary["val_SPL"] = val["train"]["SR"], val["train"]["SPL"]
         write_json(out / "train_summary.json", summary)
         tracker.finish(ok=True)

@@ -32,7 +32,7 @@ def fly_round(cfg: DictConfig, policy, ids: list[str], rdir: Path) -> tuple[dict
     metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], rdir, settings,
                        thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir,
                        progress=False, protocol=cfg.eval.protocol, n_boot=200, seed=int(cfg.seed),
-                       only_ids={"train": set(ids)})
+                       only_ids={"train": set(ids)}, max_target_match_m=cfg.data.max_target_match_m)
     return metrics["train"], list(load_records(rdir)["train"])
 
 

@@ -6,6 +6,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Callable, Sequence
 
+from ..data.spawnarea import DEFAULT_MAX_TARGET_MATCH_M
 from ..data.uav_vln_fov import load_episodes
 from .metrics import format_table, load_records, metrics_by_split, write_metrics
 from .records import RecordWriter, records_path
@@ -41,12 +42,14 @@ def make_recorder(run_dir: Path, rerun: str) -> Callable | None:
     return recorder
 
 
-def load_splits(data_root, splits: Sequence[str], skip_invalid: bool, meta_dir, only_ids: dict | None) -> dict:
+def load_splits(data_root, splits: Sequence[str], skip_invalid: bool, meta_dir, only_ids: dict | None,
+                max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M) -> dict:
     """Every split's episodes, loaded (and any missing split reported) before an episode flies;
     each skipped episode is named (reason, file) in the log, not only counted in metrics.json."""
     out = {}
     for split in splits:
-        eps = load_episodes(data_root, split, skip_invalid=skip_invalid, meta_dir=meta_dir)
+        eps = load_episodes(data_root, split, skip_invalid=skip_invalid, meta_dir=meta_dir,
+                            max_target_match_m=max_target_match_m)
         if eps.report.total_skipped:
             log.warning("split %s: %s", split, eps.report.summary())
         if only_ids and split in only_ids:
@@ -73,7 +76,8 @@ def missing_recordings(run_dir: Path, rerun: str) -> list[str]:
 def evaluate(policy, make_sim: Callable[[], object], data_root: str | Path, splits: Sequence[str], run_dir: str | Path,
              settings: EvalSettings, thresholds="paper", skip_invalid: bool = False, meta_dir=None,
              progress: bool = True, protocol: str = "dbfly", n_boot: int = 2000, seed: int = 0,
-             only_ids: dict | None = None, fingerprint: dict | None = None, resume: str = "strict") -> dict:
+             only_ids: dict | None = None, fingerprint: dict | None = None, resume: str = "strict",
+             max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M) -> dict:
     """Run every split (resuming finished episodes), then compute metrics from all records.
 
     The run directory is locked for the whole run (a second evaluator into it is refused, naming
@@ -81,7 +85,7 @@ def evaluate(policy, make_sim: Callable[[], object], data_root: str | Path, spli
     resume under a different one is refused unless ``resume='force'``. ``only_ids`` ({split: ids})
     restricts a split to some episodes (e.g. the held-out validation episodes of train)."""
     run_dir = Path(run_dir)
-    episodes = load_splits(data_root, splits, skip_invalid, meta_dir, only_ids)
+    episodes = load_splits(data_root, splits, skip_invalid, meta_dir, only_ids, max_target_match_m)
     with RunLock(run_dir, lock_name(settings.num_shards, settings.shard_index)):
         forced = check_fingerprint(run_dir, fingerprint, resume) if fingerprint is not None else []
         if forced:

@@ -10,6 +10,7 @@ import numpy as np
 from torch.utils.data import DataLoader, Dataset
 
 from ..data.samples import Sample, SampleSet, build_samples
+from ..data.spawnarea import DEFAULT_MAX_TARGET_MATCH_M
 from ..data.uav_vln_fov import load_episodes, load_frame_images
 from ..prompting import build_messages
 from ..variants import Variant
@@ -139,10 +140,12 @@ class DBFlyDataModule(L.LightningDataModule):
                  preset: str = "paper", overrides: dict | None = None, seed: int = 42, batch_size: int = 1,
                  val_fraction: float = 0.05, max_train_samples: int | None = None, max_val_samples: int | None = 64,
                  num_workers: int = 0, skip_invalid: bool = False, meta_dir=None, max_length: int | None = None,
-                 decimals: int = 4, prefetch_workers: int = 0):
+                 decimals: int = 4, prefetch_workers: int = 0,
+                 max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M):
         super().__init__()
         self.kw = dict(data_root=data_root, preset=preset, overrides=overrides or {}, seed=seed,
-                       skip_invalid=skip_invalid, meta_dir=meta_dir, decimals=decimals)
+                       skip_invalid=skip_invalid, meta_dir=meta_dir, decimals=decimals,
+                       max_target_match_m=max_target_match_m)
         self.variant, self.processor, self.pad_token_id, self.image_size = variant, processor, pad_token_id, image_size
         self.batch_size, self.val_fraction, self.num_workers = int(batch_size), float(val_fraction), int(num_workers)
         self.max_train_samples, self.max_val_samples, self.max_length = max_train_samples, max_val_samples, max_length
@@ -153,7 +156,8 @@ class DBFlyDataModule(L.LightningDataModule):
         if hasattr(self, "train_set"):
             return
         k = self.kw
-        eps = load_episodes(k["data_root"], "train", skip_invalid=k["skip_invalid"], meta_dir=k["meta_dir"])
+        eps = load_episodes(k["data_root"], "train", skip_invalid=k["skip_invalid"], meta_dir=k["meta_dir"],
+                            max_target_match_m=k["max_target_match_m"])
         ss = build_samples(eps, self.variant, k["preset"], k["overrides"], seed=k["seed"], decimals=k["decimals"])
         plan = split_by_episode(ss, self.val_fraction, k["seed"])
         rng = np.random.default_rng(k["seed"])

@@ -54,6 +54,7 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full_random_init", "Random-init tiny model", "levers"),
         ("full", "Pretrained tiny base (default)", "levers"),
         ("full_dagger", "Pretrained base + 1 DAgger round", "levers"),
+        ("full_lr1e-3", "Pretrained base, fine-tuned at lr 1e-3", "levers"),
     ],
 }
 STUDY_TITLES = {

@@ -23,7 +23,7 @@ def _sweep_dir() -> Path | None:
 
 
 class JobTracker:
-    def __init__(self, cfg: DictConfig | None, out: Path):
+    def __init__(self, cfg: DictConfig | None, out: Path, name: str | None = None, app: str = "dbfly-train"):
         self.cfg, self.out, self.run_id, self.uri = cfg, out, None, None
         if cfg is None:
             return
@@ -35,15 +35,15 @@ class JobTracker:
         self.uri = ml.tracking_uri(t.uri, t.log_dir)
         sweep = _sweep_dir()
         parent = os.environ.get(PARENT_ENV) or (ml.read_parent_marker(sweep) if sweep else None)
-        name = cfg.get("job_name") or f"{cfg.variant.name}-seed{cfg.seed}"
+        name = cfg.get("job_name") or name or f"{cfg.variant.name}-seed{cfg.seed}"
         # start_job_run / create_parent_run take the experiment's name, not its id
         self.run_id = ml.start_job_run(self.uri, str(t.experiment), str(name), parent_run_id=parent,
-                                       tags={"dbfly.job": str(name), "dbfly.run_dir": str(out)})
+                                       tags={"dbfly.job": str(name), "dbfly.run_dir": str(out), "dbfly.app": app})
         log.info("MLflow run %s (parent %s) at %s", self.run_id, parent, self.uri)
 
     @classmethod
-    def from_config(cls, cfg: DictConfig, out: Path) -> "JobTracker":
-        return cls(cfg if cfg.get("tracking") is not None and cfg.tracking.enabled else None, out)
+    def from_config(cls, cfg: DictConfig, out: Path, name: str | None = None, app: str = "dbfly-train") -> "JobTracker":
+        return cls(cfg if cfg.get("tracking") is not None and cfg.tracking.enabled else None, out, name, app)
 
     def lightning_logger(self):
         if self.run_id is None:
