@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+from ..deliberation.ties import ge, gt, le, lt  # ties decided as exact arithmetic would
+
 
 def _rot(q):
     x, y, z, w = q
@@ -38,14 +40,14 @@ def corridor_ref(p_tilde, prior, th):
     a, g = th.alpha, th.gamma
     lo, hi = {"front_left": (-a, -g), "front": (-g, g), "front_right": (g, a)}[prior]
     if th.corridor_closed:
-        inside, below = lo <= beta <= hi, beta < lo
+        inside, below = ge(beta, lo) and le(beta, hi), lt(beta, lo)
     elif prior == "front_left":
-        inside, below = lo <= beta < hi, beta < lo
+        inside, below = ge(beta, lo) and lt(beta, hi), lt(beta, lo)
     elif prior == "front":
-        inside, below = lo <= beta <= hi, beta < lo
+        inside, below = ge(beta, lo) and le(beta, hi), lt(beta, lo)
     else:
-        inside, below = lo < beta <= hi, beta <= lo
-    if rho < th.eps_c or inside:
+        inside, below = gt(beta, lo) and le(beta, hi), le(beta, lo)
+    if lt(rho, th.eps_c) or inside:
         return "corridor_centered"
     return "corridor_left_deviation" if below else "corridor_right_deviation"
 
@@ -66,30 +68,30 @@ def label_sample_ref(positions, orientations, t, target, prior, th, stop_mode="c
         prev = wk
     kappa = m[0] - m[-1]
     d_tar = _norm(_sub(positions[min(t + th.K * th.stride, T - 1)], target))
-    b_prox = d_tar < th.delta
-    b_conv = m[-1] < th.eps_m and kappa > th.eps_kappa
+    b_prox = lt(d_tar, th.delta)
+    b_conv = lt(m[-1], th.eps_m) and gt(kappa, th.eps_kappa)
     stop = (b_prox and b_conv) if stop_mode == "convergence" else b_prox
     # corridor
     p_tilde = _to_body(_rot(orientations[0]), _sub(p, positions[0]))
     corridor = corridor_ref(p_tilde, prior, th)
     # target direction
     r = _to_body(R, _sub(target, p))
-    if math.atan2(r[2], math.hypot(r[0], r[1])) >= math.pi / 2 - th.down_half_fov:
+    if ge(math.atan2(r[2], math.hypot(r[0], r[1])), math.pi / 2 - th.down_half_fov):
         direction = "down"
     else:
         phi = math.atan2(r[1], r[0])
-        direction = "front_left" if phi < -th.gamma_direction else "front_right" if phi > th.gamma_direction else "front"
+        direction = "front_left" if lt(phi, -th.gamma_direction) else "front_right" if gt(phi, th.gamma_direction) else "front"
     # maneuver
     if stop:
         action = "hover"
-    elif dz > th.eps_d and abs(dx) < th.eps_s:
-        action = "align_left_down" if dy < -th.eps_l else "align_right_down" if dy > th.eps_l else "descend"
-    elif dx > th.eps_f:
-        if theta < -th.gamma_maneuver:
+    elif gt(dz, th.eps_d) and lt(abs(dx), th.eps_s):
+        action = "align_left_down" if lt(dy, -th.eps_l) else "align_right_down" if gt(dy, th.eps_l) else "descend"
+    elif gt(dx, th.eps_f):
+        if lt(theta, -th.gamma_maneuver):
             action = "forward_left"
-        elif theta > th.gamma_maneuver:
+        elif gt(theta, th.gamma_maneuver):
             action = "forward_right"
-        elif mu[0] > th.eps_mux and mu[2] > th.eps_muz:
+        elif gt(mu[0], th.eps_mux) and gt(mu[2], th.eps_muz):
             action = "forward_down"
         else:
             action = "forward"
@@ -101,15 +103,15 @@ def label_sample_ref(positions, orientations, t, target, prior, th, stop_mode="c
         return dict(out, diagnosis=None, excluded="unassigned")
     if stop:
         return dict(out, diagnosis="terminal_converging", excluded=None)
-    if b_prox and kappa > th.eps_kappa:
+    if b_prox and gt(kappa, th.eps_kappa):
         return dict(out, diagnosis="approach_and_contract", excluded=None)
     if use_corridor and corridor == "corridor_left_deviation":
-        if action in ("forward_right", "align_right_down") or (action == "forward" and dy > -th.eps_r):
+        if action in ("forward_right", "align_right_down") or (action == "forward" and gt(dy, -th.eps_r)):
             return dict(out, diagnosis="lateral_realign_right", excluded=None)
         if action in ("forward_left", "align_left_down", "forward"):
             return dict(out, diagnosis=None, excluded="corridor_incompatible")
     if use_corridor and corridor == "corridor_right_deviation":
-        if action in ("forward_left", "align_left_down") or (action == "forward" and dy < th.eps_r):
+        if action in ("forward_left", "align_left_down") or (action == "forward" and lt(dy, th.eps_r)):
             return dict(out, diagnosis="lateral_realign_left", excluded=None)
         if action in ("forward_right", "align_right_down", "forward"):
             return dict(out, diagnosis=None, excluded="corridor_incompatible")

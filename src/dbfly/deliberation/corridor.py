@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .presets import Thresholds
+from .ties import ge, gt, le, lt
 from .vocab import C_CENTERED, C_DOWN, C_LEFT, C_RIGHT, D_DOWN, D_F, D_FL, D_FR
 
 
@@ -28,13 +29,13 @@ def in_corridor_interval(beta: np.ndarray, prior: np.ndarray, th: Thresholds) ->
     """(inside, below, above) of beta w.r.t. B(D0), with the paper's half-open ends."""
     lo, hi = corridor_bounds(prior, th)
     if th.corridor_closed:
-        below, above = beta < lo, beta > hi
+        below, above = lt(beta, lo), gt(beta, hi)
     else:
         # paper: front_left [-a,-g), front [-g,g], front_right (g,a]
         lo_open = prior == D_FR
         hi_open = prior == D_FL
-        below = np.where(lo_open, beta <= lo, beta < lo)
-        above = np.where(hi_open, beta >= hi, beta > hi)
+        below = np.where(lo_open, le(beta, lo), lt(beta, lo))
+        above = np.where(hi_open, ge(beta, hi), gt(beta, hi))
     return ~(below | above), below, above
 
 
@@ -43,7 +44,7 @@ def corridor_state(p_tilde: np.ndarray, prior: np.ndarray, th: Thresholds) -> np
     rho, beta = corridor_position(p_tilde, th)
     inside, below, _ = in_corridor_interval(beta, prior, th)
     state = np.where(below, C_LEFT, C_RIGHT)
-    state = np.where((rho < th.eps_c) | inside, C_CENTERED, state)
+    state = np.where(lt(rho, th.eps_c) | inside, C_CENTERED, state)
     return np.where(prior == D_DOWN, C_DOWN, state).astype(np.int8)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .presets import Thresholds
+from .ties import ge, gt, le, lt
 from .vocab import (
     A_ALIGN_L, A_ALIGN_R, A_DESCEND, A_FWD, A_FWD_DOWN, A_FWD_L, A_FWD_R, A_HOVER,
     C_LEFT, C_RIGHT, D_DOWN, D_F, D_FL, D_FR, NONE,
@@ -16,9 +17,9 @@ from .vocab import (
 def target_direction(r_body: np.ndarray, th: Thresholds) -> np.ndarray:
     """D_t from the target offset in the body frame r = R_t^T (p_tar - p_t) (project rule)."""
     rx, ry, rz = r_body[..., 0], r_body[..., 1], r_body[..., 2]
-    in_down_cone = np.arctan2(rz, np.hypot(rx, ry)) >= np.pi / 2 - th.down_half_fov
+    in_down_cone = ge(np.arctan2(rz, np.hypot(rx, ry)), np.pi / 2 - th.down_half_fov)
     phi = np.arctan2(ry, rx)
-    lateral = np.where(phi < -th.gamma_direction, D_FL, np.where(phi > th.gamma_direction, D_FR, D_F))
+    lateral = np.where(lt(phi, -th.gamma_direction), D_FL, np.where(gt(phi, th.gamma_direction), D_FR, D_F))
     return np.where(in_down_cone, D_DOWN, lateral).astype(np.int8)
 
 
@@ -42,27 +43,27 @@ def motion_features(w: np.ndarray) -> dict[str, np.ndarray]:
 
 def downward_motion(dK: np.ndarray, th: Thresholds) -> np.ndarray:
     # eq. 7: dz_K > eps_d and |dx_K| < eps_s
-    return (dK[..., 2] > th.eps_d) & (np.abs(dK[..., 0]) < th.eps_s)
+    return gt(dK[..., 2], th.eps_d) & lt(np.abs(dK[..., 0]), th.eps_s)
 
 
 def forward_motion(dK: np.ndarray, th: Thresholds) -> np.ndarray:
     # eq. 8: dx_K > eps_f
-    return dK[..., 0] > th.eps_f
+    return gt(dK[..., 0], th.eps_f)
 
 
 def forward_down_motion(mu: np.ndarray, th: Thresholds) -> np.ndarray:
     # eq. 9: mu_x > eps_mux and mu_z > eps_muz
-    return (mu[..., 0] > th.eps_mux) & (mu[..., 2] > th.eps_muz)
+    return gt(mu[..., 0], th.eps_mux) & gt(mu[..., 2], th.eps_muz)
 
 
 def maneuver_decision(stop: np.ndarray, feats: dict[str, np.ndarray], th: Thresholds) -> np.ndarray:
     """A_t, first rule that applies; NONE when no rule applies (unassigned)."""
     dK, theta, mu = feats["dK"], feats["theta"], feats["mu"]
     dy = dK[..., 1]
-    down_mode = np.where(dy < -th.eps_l, A_ALIGN_L, np.where(dy > th.eps_l, A_ALIGN_R, A_DESCEND))
+    down_mode = np.where(lt(dy, -th.eps_l), A_ALIGN_L, np.where(gt(dy, th.eps_l), A_ALIGN_R, A_DESCEND))
     fwd_mode = np.where(
-        theta < -th.gamma_maneuver, A_FWD_L,
-        np.where(theta > th.gamma_maneuver, A_FWD_R, np.where(forward_down_motion(mu, th), A_FWD_DOWN, A_FWD)),
+        lt(theta, -th.gamma_maneuver), A_FWD_L,
+        np.where(gt(theta, th.gamma_maneuver), A_FWD_R, np.where(forward_down_motion(mu, th), A_FWD_DOWN, A_FWD)),
     )
     return np.select(
         [stop, downward_motion(dK, th), forward_motion(dK, th)],
@@ -73,7 +74,7 @@ def maneuver_decision(stop: np.ndarray, feats: dict[str, np.ndarray], th: Thresh
 
 def terminal_diagnosis(stop: np.ndarray, b_prox: np.ndarray, kappa: np.ndarray, th: Thresholds) -> np.ndarray:
     """Terminal-related diagnosis (section 4.4): terminal_converging, approach_and_contract or NONE."""
-    approach = b_prox & (kappa > th.eps_kappa)
+    approach = b_prox & gt(kappa, th.eps_kappa)
     return np.where(stop, Z_TERMINAL, np.where(approach, Z_APPROACH, NONE)).astype(np.int8)
 
 
@@ -86,9 +87,9 @@ def corridor_recovery_diagnosis(action: np.ndarray, corridor: np.ndarray, dy: np
     fwd = action == A_FWD
     rightward = (action == A_FWD_R) | (action == A_ALIGN_R)
     leftward = (action == A_FWD_L) | (action == A_ALIGN_L)
-    to_right = left & (rightward | (fwd & (dy > -th.eps_r)))
-    to_left = right & (leftward | (fwd & (dy < th.eps_r)))
-    incompatible = (left & (leftward | (fwd & (dy <= -th.eps_r)))) | (right & (rightward | (fwd & (dy >= th.eps_r))))
+    to_right = left & (rightward | (fwd & gt(dy, -th.eps_r)))
+    to_left = right & (leftward | (fwd & lt(dy, th.eps_r)))
+    incompatible = (left & (leftward | (fwd & le(dy, -th.eps_r)))) | (right & (rightward | (fwd & ge(dy, th.eps_r))))
     z = np.where(to_right, Z_LAT_R, np.where(to_left, Z_LAT_L, NONE))
     return z.astype(np.int8), incompatible
 
