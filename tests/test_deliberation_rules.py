@@ -152,12 +152,12 @@ def test_variant_without_corridor_skips_recovery():
     assert r["excluded"] is None and r["diagnosis"] == "forward_progress"
 
 
-def test_waypoint_only_variant_keeps_corridor_incompatible_samples():
-    # wo_vgsd has no diagnosis in its answer: the corridor exclusion does not bind it
+def test_waypoint_only_variants_exclude_as_every_variant():
+    # PROTOCOL.md: corridor_incompatible binds every corridor variant, unassigned every variant (issue 14)
     r = at_t1(line((1, -0.06, 0)), LEFT_DEV, variant="wo_vgsd")
-    assert r["excluded"] is None
-    r = at_t1(line((0.1, 0, 0)), LEFT_DEV, variant="wo_cvs")  # no sampling, no fields: kept
-    assert r["excluded"] is None and r["action"] is None
+    assert r["excluded"] == "corridor_incompatible"
+    r = at_t1(line((0.1, 0, 0)), LEFT_DEV, variant="wo_cvs")
+    assert r["excluded"] == "unassigned" and r["action"] is None
 
 
 def test_terminal_rules_precede_corridor_recovery():

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dbfly.deliberation import label_episode
+from dbfly.deliberation import label_episode, label_episodes
 from dbfly.deliberation.ties import TIE_TOL, ge, gt, le, lt
 from helpers import episode_from_waypoints, line
 
@@ -144,3 +144,65 @@ def test_corridor_radius_boundary(frame):
 def test_corridor_recovery_boundaries(beta, dy, diagnosis, excluded, frame):
     r = first(line((1.0, dy, 0)), FAR, frame, prefix=[at(beta)])
     assert (r["action"], r["diagnosis"], r["excluded"]) == ("forward", diagnosis, excluded)
+
+
+# --- item 5: one sample pool for every variant (PROTOCOL.md section 2) ----------------------
+def wandering(seed, n=30):
+    """An expert-like flight with slow, lateral and descending stretches (every exclusion occurs)."""
+    from dbfly.data.episode import Episode
+    from dbfly.geometry import yaw_to_quat
+
+    rng = np.random.default_rng(seed)
+    yaw, p = rng.uniform(-math.pi, math.pi), np.array([0.0, 0.0, -30.0])
+    pos, yaws = [p.copy()], [yaw]
+    for _ in range(n - 1):
+        yaw += rng.normal(0, 0.4)
+        hover = rng.random() < 0.3  # slow stretches: no maneuver applies (unassigned)
+        step, dz = (rng.uniform(0, 0.1), 0.0) if hover else (rng.uniform(0.3, 1.5), rng.normal(0.2, 0.5))
+        p = p + np.array([step * math.cos(yaw), step * math.sin(yaw), dz])
+        pos.append(p.copy())
+        yaws.append(yaw)
+    pos = np.array(pos)
+    prior = ("front_left", "front", "front_right")[seed % 3]
+    return Episode(f"w{seed}", "train", "s", "", "", prior, pos[-1] + rng.normal(0, 3, 3), pos, yaw_to_quat(np.array(yaws)))
+
+
+def pool(sample_set):
+    """The samples a variant trains on before rebalancing: (episode, t, answer) of every kept row."""
+    from dbfly.data.samples import samples_at
+
+    labels = sample_set.labels
+    rows = np.flatnonzero(labels.kept)
+    return [(s.episode_id, s.t, s.corridor_state, s.answer) for s in samples_at(labels, rows, EPISODES, sample_set.variant)]
+
+
+EPISODES = [wandering(s) for s in range(12)]
+
+
+@pytest.mark.parametrize("with_sampling, without", [("wo_cv", "wo_cvs"), ("full", "wo_s")])
+def test_variants_differing_only_in_sampling_train_on_the_same_pool(with_sampling, without):
+    from dbfly.data.samples import build_samples
+
+    a, b = build_samples(EPISODES, with_sampling), build_samples(EPISODES, without)
+    assert a.excluded == b.excluded and a.excluded["unassigned"] > 0  # the pool leaves out the same samples
+    assert pool(a) == pool(b)
+    # without rebalancing the variant trains on exactly that pool
+    assert [(s.episode_id, s.t, s.corridor_state, s.answer) for s in b.samples] == pool(b)
+
+
+def test_every_variant_excludes_unassigned_and_every_corridor_variant_corridor_incompatible():
+    from dbfly.variants import PAPER_VARIANTS, get_variant
+
+    base = label_episodes(EPISODES, variant="full")
+    unassigned = base.names("excluded").count("unassigned")
+    assert unassigned > 0 and base.names("excluded").count("corridor_incompatible") > 0
+    for name in PAPER_VARIANTS:
+        v = get_variant(name)
+        ex = label_episodes(EPISODES, variant=v).names("excluded")
+        # the same stop labels give the same maneuvers, so the same unassigned samples (w/o Stop hovers on b_prox)
+        assert ex.count("unassigned") > 0 and (v.stop_label == "proximity" or ex.count("unassigned") == unassigned)
+        assert (ex.count("corridor_incompatible") > 0) == v.corridor, name
+    # the hand-built slow sample (dx_K = 0.5, no maneuver) is unassigned for the waypoint-only variants too
+    slow = episode_from_waypoints(line((0.1, 0, 0)), FAR)
+    for name in ("wo_vgsd", "wo_cv", "wo_cvs"):
+        assert label_episode(slow, variant=name)[0]["excluded"] == "unassigned"

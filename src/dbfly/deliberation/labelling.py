@@ -152,23 +152,11 @@ def label_arrays(positions: np.ndarray, orientations: np.ndarray, lengths: np.nd
     action = maneuver_decision(stop, feats, th)
     diagnosis, excluded = spatial_diagnosis(stop, b_prox, feats["kappa"], action, corridor, direction,
                                             feats["dK"][:, 1], th, use_corridor=variant.corridor)
-    excluded = _applicable_exclusions(excluded, variant)
     return Labels(
         episode_index=ep, t=frame - starts[ep], waypoints_components=w, corridor_state=corridor,
         target_direction=direction, action=action, diagnosis=diagnosis, stop=stop, b_prox=b_prox,
         b_conv=b_conv, kappa=feats["kappa"], m_K=feats["m"][-1], d_tar_K=d_tar_K, excluded=excluded,
     )
-
-
-def _applicable_exclusions(excluded: np.ndarray, variant: Variant) -> np.ndarray:
-    """A sample is excluded only when the missing label would be supervised or sampled on.
-
-    unassigned: no action, needed by the action/diagnosis fields and by action rebalancing.
-    corridor_incompatible: a diagnosis rule, so it only binds variants that answer a diagnosis."""
-    needs_action = variant.has("action") or variant.has("diagnosis") or variant.sampling
-    needs_diag = variant.has("diagnosis") and variant.corridor
-    keep = ((excluded == vocab.X_UNASSIGNED) & ~needs_action) | ((excluded == vocab.X_CORRIDOR) & ~needs_diag)
-    return np.where(keep, vocab.X_NONE, excluded).astype(np.int8)
 
 
 def label_episodes(episodes: Sequence, preset: "str | Thresholds" = "paper", variant: "str | Variant | None" = None,
