@@ -168,13 +168,28 @@ def test_warmup_cosine_schedule():
     assert warmup_cosine(100, 100, 10) == pytest.approx(0.0)
 
 
+class ResumeProbe(L.Callback):
+    """Counts the fit's training batches; keeps the trainable weights and optimizer steps at its start."""
+
+    def __init__(self):
+        self.batches, self.weights, self.opt_steps = 0, None, None
+
+    def on_train_start(self, trainer, pl_module):
+        keep = pl_module.trainable_names()
+        self.weights = {k: v.detach().clone() for k, v in pl_module.state_dict().items() if k in keep}
+        self.opt_steps = {float(s["step"]) for s in trainer.optimizers[0].state_dict()["state"].values()}
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        self.batches += 1
+
+
 def test_checkpoint_holds_adapter_and_optimizer_and_resumes(tiny_bench, tiny_dir, tmp_path):
     from lightning.pytorch.callbacks import ModelCheckpoint
 
-    def trainer(steps):
+    def trainer(steps, *extra):
         return L.Trainer(max_steps=steps, accelerator="cpu", logger=False, enable_progress_bar=False,
                          enable_model_summary=False, num_sanity_val_steps=0, limit_val_batches=0,
-                         callbacks=[ModelCheckpoint(dirpath=tmp_path, save_last=True, save_top_k=0)])
+                         callbacks=[ModelCheckpoint(dirpath=tmp_path, save_last=True, save_top_k=0), *extra])
 
     model, proc = fresh(tiny_dir, "lora")
     dm = datamodule(tiny_bench, "full", proc, n=16)
@@ -183,12 +198,20 @@ def test_checkpoint_holds_adapter_and_optimizer_and_resumes(tiny_bench, tiny_dir
     ck = torch.load(tmp_path / "last.ckpt", weights_only=False)
     assert ck["dbfly_trainable_only"] and ck["state_dict"] and all("lora_" in k for k in ck["state_dict"])
     assert ck["optimizer_states"] and ck["global_step"] == 2
-    # resume in a fresh module: continues from step 2 with the saved adapter
+    # resume in a fresh module: its own adapter differs from the saved one (LoRA B starts at zero)
     model2, proc2 = fresh(tiny_dir, "lora")
     module2 = DBFlyModule(model2, proc2, get_variant("full"))
-    t = trainer(3)
+    own = module2.state_dict()
+    assert any(not torch.equal(own[k], v) for k, v in ck["state_dict"].items())
+    probe = ResumeProbe()
+    t = trainer(3, probe)
     t.fit(module2, datamodule=datamodule(tiny_bench, "full", proc2, n=16), ckpt_path=tmp_path / "last.ckpt")
-    assert t.global_step == 3
+    # continues from step 2: one batch left of 3, from the saved adapter and the optimizer's 2 steps
+    assert probe.batches == 1 and t.global_step == 3
+    assert probe.weights.keys() == ck["state_dict"].keys()
+    for k, v in ck["state_dict"].items():
+        assert torch.equal(probe.weights[k], v), k
+    assert probe.opt_steps == {2.0}
 
 
 def test_non_finite_loss_stops_with_the_step(tiny_bench, tiny_dir):
@@ -286,13 +309,18 @@ def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
 
     tiny = next(cache.glob("tiny-qwen3vl-*"))
     m_base, proc = load_model_and_processor(tiny)
+    dm = datamodule(tiny_bench, "full", proc, n=2, batch_size=2)
+    inputs = model_inputs(next(iter(dm.train_dataloader())))
+    with torch.no_grad():
+        base_logits = m_base(**inputs).logits  # before PeftModel injects the adapter into m_base
     with_adapter = PeftModel.from_pretrained(m_base, adapter)
     m_merged, _ = load_model_and_processor(merged)
-    dm = datamodule(tiny_bench, "full", proc, n=2, batch_size=2)
-    batch = next(iter(dm.train_dataloader()))
     with torch.no_grad():
-        inputs = model_inputs(batch)
-        torch.testing.assert_close(with_adapter(**inputs).logits, m_merged(**inputs).logits, atol=1e-4, rtol=1e-4)
+        merged_logits = m_merged(**inputs).logits
+        torch.testing.assert_close(with_adapter(**inputs).logits, merged_logits, atol=1e-4, rtol=1e-4)
+    # and the adapter is no identity: two LoRA steps at lr 3e-3 move the logits far beyond that tolerance
+    change = float((merged_logits - base_logits).abs().max())
+    assert change > 1e-2, change
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "policy=vlm", f"model.path={merged}", "deliberation=release",
                         "data.split=test", f"data.root={tiny_bench}", "eval.max_steps=1", "eval.rerun=none",
                         "eval.progress=false", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True)
