@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from dbfly.deliberation import RELEASE, PAPER, label_episode
-from dbfly.deliberation.corridor import corridor_position, corridor_state
+from dbfly.deliberation.corridor import corridor_position, corridor_state, in_corridor_interval
 from dbfly.deliberation.decision_chain import target_direction
 from dbfly.deliberation.vocab import CORRIDOR_STATES, DIRECTION_CODE, DIRECTIONS
 from helpers import episode_from_waypoints, increments, line
@@ -39,6 +39,16 @@ def first(ep, **kw):
 def test_maneuver_and_action_diagnosis(waypoints, action, diagnosis):
     r = first(episode_from_waypoints(waypoints, FAR))
     assert (r["action"], r["diagnosis"], r["excluded"], r["stop"]) == (action, diagnosis, None, False)
+
+
+@pytest.mark.parametrize("deg, action", [(20, "forward"), (-20, "forward"), (35, "forward_right"), (-35, "forward_left")])
+def test_release_keeps_the_maneuver_split_at_30_degrees(deg, action):
+    """README: the release preset narrows the corridor and direction splits to 15 degrees, but
+    theta's split stays pi/6: a 20 degree forward move is `forward` in both presets."""
+    th = math.radians(deg)
+    ep = episode_from_waypoints(line((math.cos(th), math.sin(th), 0)), FAR)
+    for preset in ("paper", "release"):
+        assert first(ep, preset=preset)["action"] == action, preset
 
 
 def test_unassigned_when_no_rule_applies():
@@ -201,15 +211,30 @@ def test_corridor_intervals_both_presets(prior, beta, paper, release):
     assert corr(at(beta), prior, RELEASE) == release
 
 
-def test_corridor_interval_ends_paper():
-    g = PAPER.gamma
-    # front_left is [-a, -g): -g itself lies above -> right deviation; front_right (g, a]: g lies below
-    assert corr((10 * math.cos(-g), 10 * math.sin(-g)), "front_left") in ("corridor_right_deviation",)
-    assert corr((10 * math.cos(g), 10 * math.sin(g)), "front_right") == "corridor_left_deviation"
-    # front [-g, g] is closed at both ends
-    beta = corridor_position(np.array([[10 * math.cos(g), 10 * math.sin(g), 0]]), PAPER)[1][0]
-    if beta <= g:  # guard against rounding of cos/sin
-        assert corr((10 * math.cos(g), 10 * math.sin(g)), "front") == "corridor_centered"
+@pytest.mark.parametrize(
+    "th, ends",
+    [
+        # paper (eq. 4): front_left [-a, -g), front [-g, g], front_right (g, a]
+        (PAPER, {("front_left", -1): True, ("front_left", 1): False, ("front", -1): True, ("front", 1): True,
+                 ("front_right", -1): False, ("front_right", 1): True}),
+        # release: all three closed
+        (RELEASE, {(p, e): True for p in ("front_left", "front", "front_right") for e in (-1, 1)}),
+    ],
+    ids=["paper", "release"],
+)
+def test_corridor_interval_ends_exactly(th, ends):
+    """in_corridor_interval at the exact bound values (no cos/sin round trip): inside or not,
+    and an end left out lies on the side of the bound it belongs to."""
+    a, g = th.alpha, th.gamma
+    bounds = {"front_left": (-a, -g), "front": (-g, g), "front_right": (g, a)}
+    for (prior, end), inside in ends.items():
+        beta = bounds[prior][0 if end < 0 else 1]
+        got_in, below, above = (x[0] for x in in_corridor_interval(np.array([beta]), codes(prior), th))
+        assert bool(got_in) is inside, (prior, end)
+        assert (bool(below), bool(above)) == ((False, False) if inside else (end < 0, end > 0)), (prior, end)
+        # a micro-radian beyond the end is outside, on that side
+        got_in, below, above = (x[0] for x in in_corridor_interval(np.array([beta + end * 1e-6]), codes(prior), th))
+        assert not got_in and (bool(below), bool(above)) == (end < 0, end > 0), (prior, end)
 
 
 def test_corridor_radius_keeps_centered():
