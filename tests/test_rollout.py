@@ -131,9 +131,10 @@ class Faulty:
 def test_policy_faults_fall_back_and_are_counted(test_eps, tmp_path, kind, fault):
     recs, _ = run(Faulty(kind), test_eps[:3], tmp_path, batch_size=3)
     for r in recs.values():
-        # zero waypoints: the UAV hovers, the distance never decreases -> no progress after 10 steps
-        assert r["end_reason"] == "no_progress" and r["steps"] == 10
-        assert r["policy_faults"] == {fault: 10}
+        # zero waypoints: the UAV hovers, the distance never decreases -> no progress (released rule:
+        # 10 distances, the start's included, after 9 flights)
+        assert r["end_reason"] == "no_progress" and r["steps"] == 9
+        assert r["policy_faults"] == {fault: 9}
         assert all(np.allclose(d["waypoints_body"], 0) for d in r["decisions"])
 
 
@@ -178,9 +179,9 @@ def test_end_reasons(test_eps, tmp_path):
     assert r["end_reason"] == "collision" and r["collision"] and not r["success"] and r["steps"] == 1
     r = next(iter(run(Scripted(np.zeros((5, 3)), True), ep, tmp_path, "s")[0].values()))
     assert r["end_reason"] == "stop" and r["steps"] == 1 and r["success"] == (r["final_distance"] <= 10)
-    up = [[0, 0, -0.2 * k] for k in range(1, 6)]  # climbing away: no progress after 10 steps
+    up = [[0, 0, -0.2 * k] for k in range(1, 6)]  # climbing away: no progress after 9 flights (10 distances)
     r = next(iter(run(Scripted(up, False), ep, tmp_path, "u")[0].values()))
-    assert r["end_reason"] == "no_progress" and r["steps"] == 10
+    assert r["end_reason"] == "no_progress" and r["steps"] == 9
     circle = [[0.0, 0.0, 0.0]] * 5
     r = next(iter(run(Scripted(circle, False), ep, tmp_path, "l", max_steps=3, no_progress_steps=50)[0].values()))
     assert r["end_reason"] == "step_limit" and r["steps"] == 3

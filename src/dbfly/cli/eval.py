@@ -39,13 +39,22 @@ def build_settings(cfg: DictConfig):
 
     e = cfg.eval
     return EvalSettings(batch_size=e.batch_size, max_steps=e.max_steps, success_radius=float(e.success_radius),
-                        no_progress_steps=e.no_progress_steps, max_abs=float(e.max_abs),
+                        no_progress_steps=e.no_progress_steps, no_progress=str(e.no_progress), max_abs=float(e.max_abs),
                         num_shards=e.num_shards, shard_index=e.shard_index, rerun=str(e.rerun),
                         sim_retries=e.sim_retries)
 
 
+def label_thresholds(cfg: DictConfig):
+    """The label thresholds of the run: the preset with deliberation.overrides applied. The closed
+    loop's online corridor state uses the same ones as the training labels."""
+    from ..deliberation.presets import get_thresholds
+
+    return get_thresholds(cfg.deliberation.preset, OmegaConf.to_container(cfg.deliberation.overrides, resolve=True))
+
+
 # what changes how, not what, is flown (or only the metrics, recomputed from the records) stays out
-_FP_EVAL_KEYS = ("max_steps", "success_radius", "no_progress_steps", "max_abs", "num_shards", "sim_retries", "protocol")
+_FP_EVAL_KEYS = ("max_steps", "success_radius", "no_progress_steps", "no_progress", "max_abs", "num_shards", "sim_retries",
+                 "protocol")
 _SIM_CONNECTION_KEYS = ("factory", "endpoints", "scene_servers", "scene_ip", "gpus", "instances", "instances_per_server",
                         "rpc_timeout_s", "reconnect_attempts", "reconnect_wait_s", "scene_open_timeout_s",
                         "scene_server_timeout_s")
@@ -126,7 +135,7 @@ def task(cfg: DictConfig):
         try:
             policy = build_policy(cfg)
             metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, splits, out, settings,
-                               thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
+                               thresholds=label_thresholds(cfg), skip_invalid=cfg.data.skip_invalid,
                                meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
                                n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed),
                                fingerprint=run_fingerprint(cfg, splits, model_identity(cfg)),

@@ -144,7 +144,7 @@ def cmd_train(cfg: DictConfig) -> dict:
     from ..evaluation.runner import evaluate, print_table, resolve_splits
     from ..tracking.jobs import JobTracker
     from .data import _install_renderer
-    from .eval import build_settings, model_identity, run_fingerprint, sim_factory
+    from .eval import build_settings, label_thresholds, model_identity, run_fingerprint, sim_factory
 
     out = run_dir()
     if cfg.get("threads"):
@@ -165,7 +165,7 @@ def cmd_train(cfg: DictConfig) -> dict:
             splits = resolve_splits(t.eval_splits)
             fp = run_fingerprint(cfg, splits, model_identity(cfg, summary.get("weights")))
             metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, splits, out, settings,
-                               thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid,
+                               thresholds=label_thresholds(cfg), skip_invalid=cfg.data.skip_invalid,
                                meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
                                n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed), fingerprint=fp,
                                resume=str(cfg.eval.resume), max_target_match_m=cfg.data.max_target_match_m)
@@ -174,7 +174,7 @@ def cmd_train(cfg: DictConfig) -> dict:
         if cfg.train.get("val_closed_loop") and summary.get("data", {}).get("val_episodes"):
             # closed-loop SR on the held-out validation episodes of train: the search objective
             val = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], out / "val_closed_loop", settings,
-                           thresholds=cfg.deliberation.preset, progress=False, protocol=cfg.eval.protocol,
+                           thresholds=label_thresholds(cfg), progress=False, protocol=cfg.eval.protocol,
                            n_boot=200, seed=int(cfg.seed), only_ids={"train": set(summary["data"]["val_episodes"])},
                            max_target_match_m=cfg.data.max_target_match_m)
             summary["val_SR"], summary["val_SPL"] = val["train"]["SR"], val["train"]["SPL"]

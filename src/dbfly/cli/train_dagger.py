@@ -26,11 +26,11 @@ def fly_round(cfg: DictConfig, policy, ids: list[str], rdir: Path) -> tuple[dict
     """Closed loop on the round's train episodes, as evaluation flies (one shard: every episode)."""
     from ..evaluation.metrics import load_records
     from ..evaluation.runner import evaluate
-    from .eval import build_settings, sim_factory
+    from .eval import build_settings, label_thresholds, sim_factory
 
     settings = dataclasses.replace(build_settings(cfg), num_shards=1, shard_index=0)
     metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], rdir, settings,
-                       thresholds=cfg.deliberation.preset, skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir,
+                       thresholds=label_thresholds(cfg), skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir,
                        progress=False, protocol=cfg.eval.protocol, n_boot=200, seed=int(cfg.seed),
                        only_ids={"train": set(ids)}, max_target_match_m=cfg.data.max_target_match_m)
     return metrics["train"], list(load_records(rdir)["train"])

@@ -2,7 +2,8 @@
 
 Every decision step gathers the active episodes' observations and odometry corridor states,
 calls the policy once on the batch, turns the body waypoints into world points, flies them,
-and applies the protocol: stop checked after the flight, collision, no progress, step limit.
+and applies the protocol after the flight: collision, no progress (released rule: before the
+stop), stop, step limit.
 Episodes finish independently and the batch refills until the split is done."""
 from __future__ import annotations
 
@@ -27,6 +28,22 @@ from .records import RecordWriter
 
 log = logging.getLogger("dbfly.eval")
 MAX_PREEMPTIONS = 50  # restarts forced by other episodes' scene reopens before sim_error (a guard, not a budget)
+NO_PROGRESS_RULES = ("release", "best_distance")
+
+
+def distance_not_decreasing(distances: Sequence[float], n: int) -> bool:
+    """The released no-progress rule (target_distance_increasing_for_10frames): at least n
+    distances recorded (the start's included) and none of the last n strictly below the one
+    before it. A hovering episode ends after its (n-1)-th flight."""
+    if len(distances) < n:
+        return False
+    last = distances[-n:]
+    return all(b >= a for a, b in zip(last, last[1:]))
+
+
+def no_new_best(stalled: int, n: int) -> bool:
+    """This project's earlier rule: n flights in a row without a new best distance."""
+    return stalled >= n
 
 
 @dataclass
@@ -34,7 +51,9 @@ class EvalSettings:
     batch_size: int = 16
     max_steps: int = 100
     success_radius: float = 10.0
-    no_progress_steps: int = 10
+    no_progress_steps: int = 10  # n of the no-progress rule
+    # release: n distances never decreasing, read before the stop | best_distance: n steps without a new best, after it
+    no_progress: str = "release"
     max_abs: float = 100.0  # |coordinate| of a body waypoint beyond this is a fault
     num_shards: int = 1
     shard_index: int = 0
@@ -62,6 +81,7 @@ def check_settings(s: "EvalSettings") -> None:
         v = getattr(s, key)
         _need(np.isfinite(v) and v > 0, key, v, "a finite number > 0")
     _need(isinstance(s.sim_retries, int) and s.sim_retries >= 0, "sim_retries", s.sim_retries, "an integer >= 0")
+    _need(s.no_progress in NO_PROGRESS_RULES, "no_progress", s.no_progress, f"one of {NO_PROGRESS_RULES}")
 
 
 @dataclass
@@ -75,6 +95,7 @@ class _Slot:
     decisions: list = field(default_factory=list)
     frames: list = field(default_factory=list)
     flown_min: float = np.inf
+    distances: list = field(default_factory=list)  # distance to the target of every logged pose, the start's first
     best: float = np.inf
     stalled: int = 0
     faults: Counter = field(default_factory=Counter)
@@ -144,6 +165,7 @@ class RolloutEngine:
         slot.faults, slot.fallbacks = Counter(), Counter()
         slot.end_reason, slot.collided, slot.error = None, False, None
         slot.best = slot.flown_min = float(np.linalg.norm(slot.positions[0] - ep.target_position))
+        slot.distances = [slot.best]
 
     def _may_restart(self, slot: _Slot, e: Exception, where: str) -> bool:
         """Count a simulator exception; True if the episode is to be re-run from its start."""
@@ -212,15 +234,24 @@ class RolloutEngine:
         rec = d.to_dict()
         rec.update(t=len(slot.decisions), corridor_state=corridor, distance=dist, collided=bool(flight.collided))
         slot.decisions.append(rec)
+        self._end(slot, bool(flight.collided), bool(d.stop), dist)
+
+    def _end(self, slot: _Slot, collided: bool, stop: bool, dist: float) -> None:
+        """The protocol after a flight: collision, then (release) no progress before the stop, as
+        the released loop marks the episode done before it reads the stop; best_distance reads
+        the stop first."""
+        slot.distances.append(dist)
         if dist < slot.best:
             slot.best, slot.stalled = dist, 0
         else:
             slot.stalled += 1
-        if flight.collided:
+        n, release = self.s.no_progress_steps, self.s.no_progress == "release"
+        stuck = distance_not_decreasing(slot.distances, n) if release else no_new_best(slot.stalled, n)
+        if collided:
             slot.end_reason, slot.collided = "collision", True
-        elif d.stop:
+        elif stop and not (release and stuck):
             slot.end_reason = "stop"
-        elif slot.stalled >= self.s.no_progress_steps:
+        elif stuck:
             slot.end_reason = "no_progress"
         elif len(slot.decisions) >= self.s.max_steps:
             slot.end_reason = "step_limit"
