@@ -33,11 +33,29 @@ def test_eval_expert_writes_records_metrics_and_recordings(tiny_bench, tmp_path)
 
 
 def test_eval_detector_stop_and_metrics_command(tiny_bench, tmp_path):
-    dbfly_eval("policy=fixed", "stop=detector", f"data.root={tiny_bench}", "data.split=test", "eval.rerun=none",
+    """The expert flies, the oracle detector decides the stop: a detector that raised would be
+    turned into fallbacks by the engine (policy_faults), so the run must show none and real stops."""
+    import numpy as np
+
+    dbfly_eval("policy=expert", "stop=detector", f"data.root={tiny_bench}", "data.split=test", "eval.rerun=none",
                "eval.progress=false", f"hydra.run.dir={tmp_path}")
     first = json.loads((tmp_path / "metrics.json").read_text())
     cfg = json.loads((tmp_path / "config.json").read_text())
     assert cfg["stop"]["max_depth"] == 18.0
+    recs = [json.loads(x) for x in (tmp_path / "records" / "test.jsonl").read_text().splitlines()]
+    assert all(r["policy_faults"] == {} and r["fallbacks"] == {} for r in recs), [r["policy_faults"] for r in recs]
+    stops = [r for r in recs if r["end_reason"] == "stop"]
+    assert stops
+    # each stop was decided where the target was seen under 18 m of planar depth: in a 90-degree view
+    # that is at most 18 * sqrt(3) m of range (image corner), plus 5 m from the object's surface to its centre
+    for r in stops:
+        decided_at = np.asarray(r["positions"][-2])
+        assert np.linalg.norm(decided_at - np.asarray(r["target"])) < 18.0 * 3 ** 0.5 + 5.0, r["id"]
+        assert [d["stop"] for d in r["decisions"]] == [False] * (r["steps"] - 1) + [True]
+    # and the stops are the detector's, not the expert's own: the expert decides its stop once its plan
+    # converges over the target (4-10 m away on this benchmark), the detector as soon as it sees it
+    far = [np.linalg.norm(np.asarray(r["positions"][-2]) - np.asarray(r["target"])) for r in stops]
+    assert max(far) > 12.0, far
     (tmp_path / "metrics.json").unlink()
     dbfly_eval("metrics", f"hydra.run.dir={tmp_path}")
     again = json.loads((tmp_path / "metrics.json").read_text())
