@@ -4,6 +4,9 @@ root: ${paths.data_dir}/procedural_${benchmark.name}
 split: train  # train | test | unobject | unscene | all (the three test splits)
 meta_dir: null  # default <root>/meta
 skip_invalid: false  # true: skip corrupt episodes, counted and reported
+# the rebalancing draw (paper section 5.1: seed 42), the held-out validation slice and any sample cap:
+# fixed across training seeds, so a multi-seed study varies the training, not the data
+sampling_seed: 42
 image_size: 128  # lazily rendered front/down views
 # refuse (skip_invalid: count) a mark.json target farther than this from every spawn-area record;
 # null: no limit. Why 50 m: DEFAULT_MAX_TARGET_MATCH_M in src/dbfly/data/spawnarea.py

@@ -6,7 +6,7 @@ warmup_ratio: 0.1
 batch_size: 1
 accumulate_grad_batches: 16
 max_epochs: 2
-val_fraction: 0.05  # held-out slice of train (whole episodes) for validation
+val_fraction: 0.0  # the paper trains on every train trajectory (2,228): no validation; > 0 holds that share of whole episodes out
 max_train_samples: null  # cap (counted in the run's report) for CPU-sized runs
 max_val_samples: 64
 num_workers: 0

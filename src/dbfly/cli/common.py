@@ -42,3 +42,9 @@ def write_json(path: Path, obj: Any) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(obj, indent=2, default=str))
     return path
+
+
+def sampling_seed(cfg) -> int:
+    """The data's seed (data.sampling_seed; 42, the paper's): rebalancing, validation slice and
+    caps stay the same across training seeds."""
+    return int(cfg.data.get("sampling_seed", 42))

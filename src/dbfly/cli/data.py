@@ -12,7 +12,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from .common import log, run_dir, run_hydra, split_command, write_json
+from .common import log, run_dir, run_hydra, sampling_seed, split_command, write_json
 
 COMMANDS = ("generate", "stats", "preview", "export")
 ALL_SPLITS = ("train", "test", "unobject", "unscene")
@@ -78,13 +78,14 @@ def cmd_stats(cfg: DictConfig) -> dict:
 
     variant = variant_from_config(cfg.variant)
     out = {"_config": {"variant": variant.name, "preset": cfg.deliberation.preset,
-                       "overrides": OmegaConf.to_container(cfg.deliberation.overrides), "seed": cfg.seed}}
+                       "overrides": OmegaConf.to_container(cfg.deliberation.overrides),
+                       "sampling_seed": sampling_seed(cfg)}}
     splits = _stats_splits(cfg)
     if not splits:
         sys.exit(f"dbfly-data stats: no split directory under {cfg.data.root}")
     for split in splits:
         eps = _load(cfg, split)
-        out[split] = split_stats(eps, variant, cfg.deliberation.preset, cfg.deliberation.overrides, seed=cfg.seed,
+        out[split] = split_stats(eps, variant, cfg.deliberation.preset, cfg.deliberation.overrides, seed=sampling_seed(cfg),
                                  visibility=start_visibility)
         out[split]["load_report"] = eps.report.as_dict()
     path = write_json(run_dir() / "label_stats.json", out)
@@ -116,7 +117,7 @@ def cmd_export(cfg: DictConfig) -> dict:
     variant = variant_from_config(cfg.variant)
     split = cfg.data.split
     eps = _load(cfg, split)
-    ss = build_samples(eps, variant, cfg.deliberation.preset, cfg.deliberation.overrides, seed=cfg.seed,
+    ss = build_samples(eps, variant, cfg.deliberation.preset, cfg.deliberation.overrides, seed=sampling_seed(cfg),
                        decimals=int(cfg.decimals))
     name = f"dbfly_{variant.name}_{split}"
     res = export_llamafactory(ss, eps, run_dir() / "llamafactory", name)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from .common import log, run_dir, run_hydra, write_json
+from .common import log, run_dir, run_hydra, sampling_seed, write_json
 
 
 def export_weights(module, processor, out: Path, finetune: str) -> Path:
@@ -70,7 +70,8 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          max_train_samples=t.max_train_samples, max_val_samples=t.max_val_samples,
                          num_workers=int(t.num_workers), skip_invalid=bool(cfg.data.skip_invalid),
                          meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals),
-                         prefetch_workers=int(t.prefetch_workers), max_target_match_m=cfg.data.max_target_match_m)
+                         prefetch_workers=int(t.prefetch_workers), max_target_match_m=cfg.data.max_target_match_m,
+                         sampling_seed=sampling_seed(cfg))
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing),
                          decision_weight=float(t.decision_weight))
@@ -152,6 +153,9 @@ def cmd_train(cfg: DictConfig) -> dict:
 
         torch.set_num_threads(int(cfg.threads))
     check_ddp_launch(cfg)
+    if cfg.train.get("val_closed_loop") and not float(cfg.train.val_fraction) > 0:
+        raise SystemExit("dbfly-train: train.val_closed_loop flies the held-out validation episodes; "
+                         "train.val_fraction=0 holds none out (train=paper trains on all): set train.val_fraction > 0")
     settings = build_settings(cfg)  # an invalid eval.* setting is refused before any training
     _install_renderer(cfg)  # procedural episodes render their views from scene.json
     tracker = JobTracker.from_config(cfg, out)

@@ -141,9 +141,12 @@ class DBFlyDataModule(L.LightningDataModule):
                  val_fraction: float = 0.05, max_train_samples: int | None = None, max_val_samples: int | None = 64,
                  num_workers: int = 0, skip_invalid: bool = False, meta_dir=None, max_length: int | None = None,
                  decimals: int = 4, prefetch_workers: int = 0,
-                 max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M):
+                 max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M, sampling_seed: int | None = None):
         super().__init__()
+        # seed: the training's (shuffle order); sampling_seed: the data's (rebalancing, validation slice,
+        # caps), the same across training seeds (data.sampling_seed); None: the training seed
         self.kw = dict(data_root=data_root, preset=preset, overrides=overrides or {}, seed=seed,
+                       sampling_seed=seed if sampling_seed is None else int(sampling_seed),
                        skip_invalid=skip_invalid, meta_dir=meta_dir, decimals=decimals,
                        max_target_match_m=max_target_match_m)
         self.variant, self.processor, self.pad_token_id, self.image_size = variant, processor, pad_token_id, image_size
@@ -158,9 +161,9 @@ class DBFlyDataModule(L.LightningDataModule):
         k = self.kw
         eps = load_episodes(k["data_root"], "train", skip_invalid=k["skip_invalid"], meta_dir=k["meta_dir"],
                             max_target_match_m=k["max_target_match_m"])
-        ss = build_samples(eps, self.variant, k["preset"], k["overrides"], seed=k["seed"], decimals=k["decimals"])
-        plan = split_by_episode(ss, self.val_fraction, k["seed"])
-        rng = np.random.default_rng(k["seed"])
+        ss = build_samples(eps, self.variant, k["preset"], k["overrides"], seed=k["sampling_seed"], decimals=k["decimals"])
+        plan = split_by_episode(ss, self.val_fraction, k["sampling_seed"])
+        rng = np.random.default_rng(k["sampling_seed"])
         train, val = plan.train, plan.val
         capped = {}
         if self.max_train_samples and len(train) > self.max_train_samples:  # counted, never silent
