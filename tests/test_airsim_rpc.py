@@ -2,14 +2,13 @@
 closed (no descriptor per episode or reconnect), and the fake server serves only its API."""
 import os
 
+import msgpackrpc
 import pytest
 from airsim_helpers import Control, fake_process, write_dataset
 
 from dbfly.data.uav_vln_fov import load_episodes
 from dbfly.sim.airsim import AirSimFactory, AirSimSettings
 from dbfly.sim.airsim.scenes import SceneServerClient
-
-msgpackrpc = pytest.importorskip("msgpackrpc")
 
 
 def open_fds() -> int:

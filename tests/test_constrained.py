@@ -7,13 +7,12 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("xgrammar")
+import xgrammar  # noqa: F401  (required: a broken install fails here instead of skipping)
+from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers
+from transformers import LlamaConfig, LlamaForCausalLM, LogitsProcessorList, PreTrainedTokenizerFast
 
-from tokenizers import Tokenizer, decoders, models, pre_tokenizers, trainers  # noqa: E402
-from transformers import LlamaConfig, LlamaForCausalLM, LogitsProcessorList, PreTrainedTokenizerFast  # noqa: E402
-
-from dbfly.model import constrained as C  # noqa: E402
-from dbfly.model.constrained import (  # noqa: E402
+from dbfly.model import constrained as C
+from dbfly.model.constrained import (
     AnswerConstraint,
     GrammarLogitsProcessor,
     answer_grammar,
@@ -22,9 +21,9 @@ from dbfly.model.constrained import (  # noqa: E402
     jump_forward_text,
     token_stats,
 )
-from dbfly.policy.decision import ACTIONS, DIAGNOSES, DIRECTIONS  # noqa: E402
-from dbfly.prompting import parse_answer, serialize_answer  # noqa: E402
-from dbfly.variants import VARIANTS  # noqa: E402
+from dbfly.policy.decision import ACTIONS, DIAGNOSES, DIRECTIONS
+from dbfly.prompting import parse_answer, serialize_answer
+from dbfly.variants import VARIANTS
 
 SPECIALS = ["<|endoftext|>", "<|im_start|>", "<|im_end|>"]
 FILLER = [

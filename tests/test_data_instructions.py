@@ -15,10 +15,8 @@ from dbfly.data.instructions import cue_for_prior, make_instruction, parse_instr
 from helpers import shared_data
 
 INSTRUCTION_JSON = shared_data("instruction.json")
-real = pytest.mark.skipif(not INSTRUCTION_JSON.exists(), reason="real benchmark metadata not available")
 
 
-@real
 def test_real_instructions_parse_to_paper_counts():
     raw = json.loads(INSTRUCTION_JSON.read_text())
     # Expected priors by plain suffix matching, independent of the parser's regex.

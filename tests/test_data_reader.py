@@ -19,12 +19,10 @@ from dbfly.geometry import yaw_to_quat
 from helpers import shared_data
 
 SPAWN_JSON = shared_data("map_spawnarea_info.json")
-real = pytest.mark.skipif(not SPAWN_JSON.exists(), reason="real benchmark metadata not available")
 
 
 # ---------------------------------------------------------------- spawn areas, real file
 
-@real
 def test_real_spawnareas_counts_and_quaternion_order():
     raw = json.loads(SPAWN_JSON.read_text())
     records, skipped = load_spawnareas(SPAWN_JSON)
@@ -54,7 +52,6 @@ def _release_find_closest(coord, areas):
     return info
 
 
-@real
 def test_resolve_target_matches_release_loop(tmp_path):
     raw = json.loads(SPAWN_JSON.read_text())
     records, _ = load_spawnareas(SPAWN_JSON)

@@ -5,13 +5,10 @@ import pickle
 from pathlib import Path
 
 import pytest
+from mlflow import MlflowClient
+from omegaconf import OmegaConf
 
-pytest.importorskip("mlflow")
-
-from mlflow import MlflowClient  # noqa: E402
-from omegaconf import OmegaConf  # noqa: E402
-
-from dbfly.tracking import mlflow_log as ml  # noqa: E402
+from dbfly.tracking import mlflow_log as ml
 
 END_REASONS = ("stop", "collision", "no_progress", "step_limit", "sim_error")
 FLAGS = {"name": "full", "fields": ("target_direction", "diagnosis", "action", "stop"), "corridor": True,
@@ -230,7 +227,6 @@ def test_parallel_jobs_same_sqlite(store):
 
 
 def test_lightning_logger_writes_into_run(store):
-    pytest.importorskip("lightning")
     uri, _ = store
     rid = ml.start_job_run(uri, "dbfly-test", "train")
     logger = ml.lightning_logger(uri, rid)

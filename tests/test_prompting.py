@@ -425,7 +425,8 @@ def test_answer_json_schema():
 
 
 def test_serialized_answer_validates_against_schema():
-    jsonschema = pytest.importorskip("jsonschema")
+    import jsonschema
+
     for name in VARIANTS:
         text = serialize_answer("down", "vertical_realign", "descend", "no", PAPER_WP, name)
         jsonschema.validate(json.loads(text), answer_json_schema(name))

@@ -8,12 +8,11 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
-pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from rerun.chunk import RrdReader
 
-from dbfly.geometry import body_to_world, yaw_to_quat  # noqa: E402
-from dbfly.sim.world import KIND_OBSTACLE, add_boxes, add_object, add_region, empty_world  # noqa: E402
-from dbfly.tracking.rerun_log import record_episode, should_record  # noqa: E402
+from dbfly.geometry import body_to_world, yaw_to_quat
+from dbfly.sim.world import KIND_OBSTACLE, add_boxes, add_object, add_region, empty_world
+from dbfly.tracking.rerun_log import record_episode, should_record
 
 ACTIONS = ["forward", "forward_left", "descend"]
 
