@@ -1,6 +1,5 @@
-"""Numpy renderer: camera model, depth, masks, determinism, speed; GL backend agreement."""
+"""Numpy renderer: camera model, depth, masks, determinism; GL backend agreement (speed: dbfly-bench)."""
 import json
-import time
 
 import numpy as np
 import pytest
@@ -148,19 +147,23 @@ def test_ground_texture_shows_motion_in_down_view():
     assert moved < 0.5 * np.abs(a[20:-20 - shift] - b[20:-20 - shift]).mean()
 
 
-def test_observe_and_speed():
+def test_observe_views_and_extras():
     rng = np.random.default_rng(0)
     w = make_world("city", rng)
     pose = Pose(np.array([0.0, 0.0, -30.0]), yaw_to_quat(0.3))
     obs = observe(w, pose)
     assert obs.front.shape == obs.down.shape == (S, S, 3) and obs.extras["down_depth"].shape == (S, S)
-    render_views(w, pose)
-    n, t = 20, time.perf_counter()
-    for i in range(n):
-        render_views(w, (pose.position + [i, 0, 0], pose.orientation_xyzw))
-    rate = n / (time.perf_counter() - t)
-    print(f"render_views 128px: {rate:.0f} obs/s")
-    assert rate > 20  # target >= 100 obs/s on one core; loose here for loaded CI machines
+    f, d = render_views(w, pose)
+    assert np.array_equal(obs.front, f.rgb) and np.array_equal(obs.down, d.rgb)
+
+
+def test_render_rate_is_the_benchmarks_business():
+    """Speed is measured by `dbfly-bench bench.suites=[render]` against its target (never a timed
+    test); here only that the suite runs and judges its own number."""
+    from dbfly.bench.data_bench import bench_render
+
+    r = bench_render(n=3, size=32)
+    assert r["numpy_obs_per_s"] > 0 and r["numpy_meets_target"] == (r["numpy_obs_per_s"] >= r["target_numpy"])
 
 
 def test_gl_backend_masks_match_numpy():

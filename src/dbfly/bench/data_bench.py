@@ -69,7 +69,7 @@ def bench_render(n: int = 100, size: int = 128) -> dict:
              for _ in range(n)]
     render_views(world, poses[0], size=size)  # warm caches
     t = _best_of(lambda: [render_views(world, pq, size=size) for pq in poses], 2)
-    out = {"size": size, "numpy_obs_per_s": n / t, "target_numpy": 100}
+    out = {"size": size, "numpy_obs_per_s": n / t, "target_numpy": 100, "numpy_meets_target": n / t >= 100}
     try:
         from ..sim.render_gl import GLRenderer, renderer_available
 
