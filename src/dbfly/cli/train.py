@@ -55,7 +55,7 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
     from lightning.pytorch.loggers import CSVLogger
 
     from ..model.datamodule import DBFlyDataModule
-    from ..model.factory import load
+    from ..model.factory import load, view_size
     from ..model.module import DBFlyModule, apply_finetuning
     from ..variants import variant_from_config
 
@@ -64,7 +64,7 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
     model, processor = load(cfg)
     model = apply_finetuning(model, cfg.model.finetune, OmegaConf.to_container(cfg.model.lora))
     t = cfg.train
-    dm = DBFlyDataModule(cfg.data.root, variant, processor, processor.tokenizer.pad_token_id, int(cfg.model.image_size),
+    dm = DBFlyDataModule(cfg.data.root, variant, processor, processor.tokenizer.pad_token_id, view_size(cfg),
                          preset=cfg.deliberation.preset, overrides=OmegaConf.to_container(cfg.deliberation.overrides),
                          seed=int(cfg.seed), batch_size=int(t.batch_size), val_fraction=float(t.val_fraction),
                          max_train_samples=t.max_train_samples, max_val_samples=t.max_val_samples,

@@ -44,10 +44,11 @@ class SampleDataset(Dataset):
     parallel processes, so training does not wait on the renderer."""
 
     def __init__(self, samples: Sequence[Sample], episodes: Sequence, processor, variant: Variant,
-                 image_size: int, max_length: int | None = None, cache_images: bool = True,
+                 image_size: "int | None", max_length: int | None = None, cache_images: bool = True,
                  cache_text: bool = True):
         self.samples, self.episodes, self.processor = list(samples), episodes, processor
-        self.variant, self.image_size, self.max_length = variant, int(image_size), max_length
+        self.variant, self.max_length = variant, max_length
+        self.image_size = None if image_size is None else int(image_size)  # None: views unresized
         self._cache: dict = {} if cache_images else None
         self._text: dict = {} if cache_text else None
 

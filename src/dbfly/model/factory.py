@@ -26,7 +26,12 @@ def model_path(cfg: DictConfig) -> Path:
         settings = {k: v for k, v in OmegaConf.to_container(pre, resolve=True).items() if k != "enabled"}
         return ensure_pretrained_tiny(cfg.paths.cache_dir, int(cfg.model.image_size), {"seed": int(cfg.model.seed), **size},
                                       settings, log=logging.getLogger("dbfly.pretrain").info)
-    return ensure_tiny_model(cfg.paths.cache_dir, seed=int(cfg.model.seed), image_size=int(cfg.model.image_size), **size)
+    return ensure_tiny_model(cfg.paths.cache_dir, seed=int(cfg.model.seed), image_size=view_size(cfg), **size)
+
+
+def view_size(cfg: DictConfig) -> "int | None":
+    """The model's input view size; None: the views go to the processor unresized (model=dbfly_release)."""
+    return None if cfg.model.image_size is None else int(cfg.model.image_size)
 
 
 def load(cfg: DictConfig, adapter: str | None = None):
@@ -47,6 +52,6 @@ def vlm_policy(cfg: DictConfig, model=None, processor=None, variant=None):
 
     if model is None:
         model, processor = load(cfg, cfg.policy.get("adapter"))
-    return VLMPolicy(model, processor, variant or variant_from_config(cfg.variant), image_size=int(cfg.model.image_size),
+    return VLMPolicy(model, processor, variant or variant_from_config(cfg.variant), image_size=view_size(cfg),
                      decoding=cfg.policy.decoding, max_new_tokens=int(cfg.policy.max_new_tokens),
                      decimals=int(cfg.decimals))

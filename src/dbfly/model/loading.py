@@ -100,8 +100,9 @@ def load_model_and_processor(path: "str | os.PathLike", dtype: Any = "float32", 
     return model, processor
 
 
-def resize_views(images: Sequence[np.ndarray], size: int) -> list[np.ndarray]:
-    """Resize RGB uint8 arrays (H, W, 3) to `size` x `size` with PIL bicubic.
+def resize_views(images: Sequence[np.ndarray], size: "int | None") -> list[np.ndarray]:
+    """Resize RGB uint8 arrays (H, W, 3) to `size` x `size` with PIL bicubic; `size` None hands
+    them on unresized (contiguous copies; the processor's own resize only, as released).
 
     `size` must be a positive multiple of 32 (patch 16 x merge 2): each view then gives
     (size/32)**2 visual tokens with Qwen3-VL (448 -> 196; 64 -> 4 for the tiny model).
@@ -109,6 +110,8 @@ def resize_views(images: Sequence[np.ndarray], size: int) -> list[np.ndarray]:
     """
     from PIL import Image
 
+    if size is None:
+        return [np.ascontiguousarray(im).copy() for im in images]
     if not isinstance(size, (int, np.integer)) or isinstance(size, bool) or size <= 0 or size % 32:
         raise ValueError(f"view size must be a positive multiple of 32 (patch 16 x merge 2), got {size!r}")
     size = int(size)

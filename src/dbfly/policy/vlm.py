@@ -39,13 +39,14 @@ def detector_direction(item: StepInput, hfov: float = math.pi / 2) -> str | None
 
 
 class VLMPolicy:
-    def __init__(self, model, processor, variant: "str | Variant", image_size: int, decoding: str = "free",
+    def __init__(self, model, processor, variant: "str | Variant", image_size: "int | None", decoding: str = "free",
                  max_new_tokens: int = 256, decimals: int = 4, detector_max_depth: float | None = None,
                  threshold_stop: dict | None = None):
         if decoding not in ("free", "constrained"):
             raise ValueError(f"decoding must be 'free' or 'constrained', got {decoding!r}")
         self.model, self.processor, self.variant = model, processor, get_variant(variant)
-        self.image_size, self.decoding, self.max_new_tokens, self.decimals = int(image_size), decoding, int(max_new_tokens), decimals
+        self.image_size = None if image_size is None else int(image_size)  # None: the views unresized
+        self.decoding, self.max_new_tokens, self.decimals = decoding, int(max_new_tokens), decimals
         self.name = f"vlm[{self.variant.name},{decoding}]"
         sp = self.variant.stop_policy
         self.stop = None if sp == "model" else ThresholdStop(**(threshold_stop or {})) if sp == "threshold" else \

@@ -17,8 +17,11 @@ class ProceduralSimulator:
     """Implements Simulator over an episode's scene.json (the world the expert flew in)."""
 
     def __init__(self, image_size: int = 128, speed: float = 1.0, sample_spacing: float = 0.1,
-                 ground_clearance: float = 0.0, timing=None):
+                 ground_clearance: float = 0.0, timing=None, color_order: str = "rgb"):
+        if color_order not in ("rgb", "bgr"):
+            raise ValueError(f"sim.color_order must be rgb or bgr, got {color_order!r}")
         self.image_size = int(image_size)
+        self.color_order = color_order  # bgr: the views' channels reversed, as AirSim's bytes arrive
         self.speed = float(speed)
         self.sample_spacing = float(sample_spacing)
         self.ground_clearance = float(ground_clearance)
@@ -43,6 +46,8 @@ class ProceduralSimulator:
         if self.timing is not None:
             self.timing["render"] += time.perf_counter() - t0
         obs.extras["target_object_id"] = self.target_object_id
+        if self.color_order == "bgr":
+            obs.front, obs.down = (np.ascontiguousarray(v[..., ::-1]) for v in (obs.front, obs.down))
         return obs
 
     def fly(self, waypoints_world: np.ndarray) -> Flight:
