@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import struct
+import subprocess
+import sys
 import threading
 import time
 import zlib
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 
@@ -89,3 +92,18 @@ class SlowPolicy(FixedPolicy):
         if slow:
             time.sleep(self.delay)
         return super().act(batch)
+
+
+def start_serve(args, cwd, env, timeout_s: float = 60.0):
+    """dbfly-serve in a subprocess (output to a file: a full pipe would block it); (process, url, log)."""
+    log = Path(cwd) / f"serve-{time.monotonic_ns()}.log"
+    proc = subprocess.Popen([sys.executable, "-m", "dbfly.cli.serve", "serve.port=0", *args], cwd=cwd, env=env,
+                            stdout=open(log, "w"), stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + timeout_s
+    while time.time() < deadline and proc.poll() is None:
+        for line in log.read_text().splitlines():
+            if line.startswith("dbfly-serve: listening on "):
+                return proc, line.split("listening on ")[1].split()[0], log
+        time.sleep(0.05)
+    proc.kill()
+    raise AssertionError("dbfly-serve did not start:\n" + log.read_text())

@@ -19,6 +19,8 @@ from .auth import AUTH_HEADER, check_bind, key_matches
 from .batcher import Batcher, Busy
 
 log = logging.getLogger("dbfly.serve")
+ws_log = logging.getLogger("dbfly.serve.websockets")
+ws_log.setLevel(logging.WARNING)  # websockets logs every connection and HTTP reply at INFO; our counters say it
 
 
 @dataclass
@@ -247,7 +249,8 @@ class PolicyServer:
             # views are raw or already compressed, and deflate would cost CPU (and inflate unchecked bombs)
             async with serve(self._handler, self.s.host, self.s.port, process_request=self._process_request,
                              max_size=self.s.max_bytes, max_queue=2, compression=None, server_header=None,
-                             ping_interval=self.s.ping_interval_s, open_timeout=self.s.open_timeout_s) as server:
+                             ping_interval=self.s.ping_interval_s, open_timeout=self.s.open_timeout_s,
+                             logger=ws_log) as server:
                 self.port = server.sockets[0].getsockname()[1]
                 self._started.set()
                 await self._stop.wait()

@@ -1,0 +1,1 @@
+"""The policy server (dbfly-serve): websockets + msgpack, dynamic batching, auth and limits."""
