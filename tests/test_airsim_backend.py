@@ -124,8 +124,9 @@ def test_release_protocol_stuck_rule(dataset):
         flight = sim.fly(np.array([[k, 0, -10.0] for k in (1, 2, 3, 4, 5)]))
         cancels = ctl.calls("cancelLastTask")
         sim.close()
-    assert flight.events == {"release_stuck": 1, "path_incomplete": 1}
-    assert len(flight.positions) == 1 + 20 + 1  # start, 20 samples under 0.1 m, final state
+    # the 20th sample is under 0.1 m from the 1st (19 earlier): stuck, a collision as released (issue 14)
+    assert flight.events == {"release_stuck": 1} and flight.collided
+    assert len(flight.positions) == 1 + 20  # start, 20 samples
     np.testing.assert_allclose(flight.observation.pose.position, [0, 0, -10])
     assert len(cancels) == 2  # one at reset, one ending the stuck flight
 
@@ -148,7 +149,7 @@ def test_release_protocol_wall_timeout_and_dbfly_ignores_wall_time(dataset):
         ctl("fake_inject", {"fault": "slow", "rate": 0.5})  # 0.5 m per wall second: 10 s for the path
         flight = sim.fly(wps)
         sim.close()
-        assert flight.events == {"release_timeout": 1, "path_incomplete": 1}
+        assert flight.events == {"release_timeout": 1} and flight.collided  # a collision, as released (issue 14)
         assert flight.observation.pose.position[0] < 1.0  # cut short after 5 (fake) seconds
         # protocol dbfly: the same slow flight runs to its end; only simulated time limits it
         d = settings(port)

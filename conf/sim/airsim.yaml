@@ -4,7 +4,7 @@
 sim:
   name: airsim
   factory: dbfly.sim.airsim.simulator_factory  # one pool of instances shared by the episodes flown at once
-  protocol: dbfly  # dbfly: simulated-time limits only | release: + the released loop's stuck (20 samples < 0.1 m) and 5 s wall-clock rules
+  protocol: dbfly  # dbfly: moveOnPath bounded in simulated time only | release: the released flight: duplicates dropped, a single point by moveToPosition (yaw 0), ends when the last point is passed; stuck (a sample < 0.1 m from the one 19 earlier) or 5 wall seconds = a collision
   # where the simulators are: running AirSim instances (host:port each) ...
   endpoints: [127.0.0.1:41451]
   # ... or the released scene server(s) that open them (replaces endpoints): [host:port, ...]
@@ -24,10 +24,10 @@ sim:
   adaptive_lookahead: 0.0
   flight_time_factor: 3.0  # moveOnPath timeout_sec (simulated) = factor * path length / velocity + margin
   flight_time_margin_s: 10.0
-  stuck_samples: 20  # protocol=release only
+  stuck_samples: 20  # protocol=release only: the window (deque(maxlen=20)); the newest sample against the oldest
   stuck_distance: 0.1  # m
-  wall_timeout_s: 5.0  # protocol=release only: wall-clock seconds per flight
-  poll_period_s: 0.1  # wall seconds between state samples of a release-loop flight
+  wall_timeout_s: 5.0  # protocol=release only: wall-clock seconds per flight (settings.json's ClockSpeed 10 makes it 50 simulated s)
+  poll_period_s: 0.005  # wall seconds slept between state samples of a release flight (as released)
   spawn_target: true  # spawn the episode's target asset from its spawn-area record
   target_object_name: dbfly_target
   spawn_blueprint: false

@@ -13,7 +13,10 @@ Faults are injected on demand with the control call `fake_inject({"fault": ..., 
 "count": n, "after": k, ...})`: delay (past the client's timeout), drop (close the connection),
 malformed (a reply of the wrong shape), crash (the process exits), error (an RPC error reply),
 and for moveOnPath stall (the vehicle does not move) and slow (wall-clock progress at `rate`
-simulated seconds per second). `fake_calls()` returns every call received, in order.
+simulated seconds per second). `fake_set_world({"boxes", "clock_speed", "overshoot_m"})` sets the
+obstacles, the wall-clock pace of every flight (AirSim's ClockSpeed; default: at once, also
+`--clock-speed`) and how far a flight overshoots its path's end (`--overshoot`), which the release
+protocol's end-of-path rule needs. `fake_calls()` returns every call received, in order.
 Only the dispatchers' public methods are served (fake_rpc.py); any other name is an RPC error."""
 from __future__ import annotations
 
@@ -28,7 +31,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from dbfly.geometry import yaw_to_quat
+from dbfly.geometry import quat_to_yaw, yaw_to_quat
 
 from .fake_faults import Faults
 from .fake_rpc import serve
@@ -57,6 +60,7 @@ class FakeAirSim:
         self.api_control = self.armed = False
         self.flight: dict | None = None
         self.version = 4
+        self.clock_speed = np.inf  # simulated seconds per wall second of a flight (AirSim's ClockSpeed); inf: at once
 
     # ---------------------------------------------------------------- basics
     def ping(self):
@@ -107,16 +111,28 @@ class FakeAirSim:
 
     def moveOnPath(self, path, velocity, timeout_sec, drivetrain, yaw_mode, lookahead, adaptive_lookahead,
                    vehicle_name=""):
+        pts = np.array([_vec(p) for p in path]) if len(path) else np.zeros((0, 3))
+        return self._fly("moveOnPath", pts, velocity, timeout_sec, drivetrain, yaw_mode)
+
+    def moveToPosition(self, x, y, z, velocity, timeout_sec, drivetrain, yaw_mode, lookahead, adaptive_lookahead,
+                       vehicle_name=""):
+        return self._fly("moveToPosition", np.array([[float(x), float(y), float(z)]]), velocity, timeout_sec,
+                         drivetrain, yaw_mode)
+
+    def _fly(self, method, pts, velocity, timeout_sec, drivetrain, yaw_mode):
         if not self.api_control:
             raise RuntimeError("Vehicle cannot be controlled because EnableApiControl is not set")
         if int(drivetrain) == 1 and yaw_mode.get("is_rate", True):
             raise ValueError("Yaw cannot be specified as rate if drivetrain is ForwardOnly")
         self._advance()
         self._end_flight(False)  # a new command cancels the previous one
-        pts = np.array([_vec(p) for p in path]) if len(path) else np.zeros((0, 3))
-        traj = self.world.plan(pts, float(velocity), float(timeout_sec))
-        fault = self.faults.take("moveOnPath", ("stall", "slow"))
-        rate = np.inf if fault is None else (0.0 if fault["fault"] == "stall" else float(fault.get("rate", 1.0)))
+        yaw_deg = None  # ForwardOnly: the yaw follows the path; MaxDegreeOfFreedom: an angle (degrees) or held
+        if int(drivetrain) == 0:
+            yaw_deg = float(np.degrees(quat_to_yaw(self.world.orientation))) if yaw_mode.get("is_rate", True) \
+                else float(yaw_mode.get("yaw_or_rate", 0.0))
+        traj = self.world.plan(pts, float(velocity), float(timeout_sec), yaw_deg)
+        fault = self.faults.take(method, ("stall", "slow"))
+        rate = self.clock_speed if fault is None else (0.0 if fault["fault"] == "stall" else float(fault.get("rate", 1.0)))
         self.flight = {"traj": traj, "t0": time.monotonic(), "rate": rate, "base_ns": self.world.sim_time_ns}
         self._advance()
         if self.flight is None:
@@ -228,6 +244,9 @@ class FakeAirSim:
 
     def fake_set_world(self, world):
         self.world.boxes = list(world.get("boxes", self.world.boxes))
+        self.world.overshoot_m = float(world.get("overshoot_m", self.world.overshoot_m))
+        speed = world.get("clock_speed", None)
+        self.clock_speed = self.clock_speed if speed is None else float(speed)
         return True
 
 
@@ -315,10 +334,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--faults", default="[]", help="JSON list of fault specs armed from the start")
     ap.add_argument("--worlds", default="{}", help="scenes role: JSON {scene: boxes}")
     ap.add_argument("--scene", default="")
+    ap.add_argument("--clock-speed", type=float, default=float("inf"),
+                    help="simulated seconds per wall second of a flight (settings.json's ClockSpeed); inf: at once")
+    ap.add_argument("--overshoot", type=float, default=0.0, help="m a flight overshoots its path's end and comes back")
     a = ap.parse_args(argv)
     if a.role == "airsim":
-        world = FakeWorld(image_size=tuple(a.image_size), boxes=json.loads(a.boxes))
-        serve(FakeAirSim(world, json.loads(a.faults)), a.port)
+        world = FakeWorld(image_size=tuple(a.image_size), boxes=json.loads(a.boxes), overshoot_m=a.overshoot)
+        sim = FakeAirSim(world, json.loads(a.faults))
+        sim.clock_speed = a.clock_speed
+        serve(sim, a.port)
     else:
         serve(FakeSceneServer(a.image_size, json.loads(a.worlds)), a.port)
 

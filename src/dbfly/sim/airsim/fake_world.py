@@ -1,7 +1,9 @@
 """The tiny kinematic world behind the fake AirSim server (tests and a try-out without Unreal).
 
 A multirotor that follows moveOnPath exactly (no lookahead smoothing) at the commanded speed in
-simulated time, axis-aligned boxes and the ground plane (z = 0, NED) to collide with, spawned
+simulated time (optionally overshooting the path's end by ``overshoot_m`` and coming back, as a
+braking multirotor does: the released loop ends a flight when the distance to the last point
+grows), axis-aligned boxes and the ground plane (z = 0, NED) to collide with, spawned
 objects, and two pinhole cameras (90 deg FOV; down camera pitched -90 deg) that see flat sky /
 ground colours and a square blob where the spawned target is. Images leave as AirSim's
 uncompressed Scene images do: B,G,R bytes."""
@@ -47,6 +49,7 @@ class FakeWorld:
     sim_time_ns: int = 0
     objects: dict = field(default_factory=dict)  # name -> {"asset", "position", "orientation", "scale"}
     collision: dict | None = None  # last collision, AirSim's CollisionInfo fields
+    overshoot_m: float = 0.0  # past a path's end and back along its last segment (0: stops dead on it)
 
     # ------------------------------------------------------------ kinematics
     def blocked(self, p: np.ndarray) -> str | None:
@@ -57,19 +60,34 @@ class FakeWorld:
                 return str(b.get("name", "Box"))
         return None
 
-    def plan(self, path: np.ndarray, velocity: float, timeout_sec: float) -> Trajectory:
-        """Fly from the current position through ``path`` (N,3) at ``velocity``, yaw along the
-        path (drivetrain ForwardOnly); stop at the first blocked sample or at timeout_sec."""
+    def _with_overshoot(self, path: np.ndarray) -> tuple[np.ndarray, int]:
+        """The path with the overshoot legs appended, and how many points fly with the path's yaw."""
+        pts = np.vstack([self.position[None], path])
+        keep = len(path)
+        moving = np.flatnonzero(np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9)
+        if self.overshoot_m <= 0 or not len(moving):
+            return path, keep
+        u = pts[moving[-1] + 1] - pts[moving[-1]]
+        end = pts[-1]
+        return np.vstack([path, end + u / np.linalg.norm(u) * self.overshoot_m, end]), keep
+
+    def plan(self, path: np.ndarray, velocity: float, timeout_sec: float, yaw_deg: float | None = None) -> Trajectory:
+        """Fly from the current position through ``path`` (N,3) at ``velocity``: yaw along the path
+        (drivetrain ForwardOnly), or turned to ``yaw_deg`` (an absolute yaw mode); stop at the first
+        blocked sample or at timeout_sec. The overshoot legs keep the yaw."""
+        path, keep = self._with_overshoot(np.asarray(path, float).reshape(-1, 3))
         yaw0 = float(quat_to_yaw(self.orientation))
         pts, yaws, ts = [self.position.copy()], [yaw0], [0.0]
         t, yaw, hit, completed = 0.0, yaw0, None, True
         prev = self.position.copy()
-        for wp in np.asarray(path, float).reshape(-1, 3):
+        for j, wp in enumerate(path):
             seg = wp - prev
             length = float(np.linalg.norm(seg))
             if length < 1e-9:
                 continue
-            if np.linalg.norm(seg[:2]) > 1e-6:
+            if yaw_deg is not None:
+                yaw = float(np.radians(yaw_deg))
+            elif np.linalg.norm(seg[:2]) > 1e-6 and j < keep:
                 yaw = float(np.arctan2(seg[1], seg[0]))
             n = max(1, int(np.ceil(length / SAMPLE_SPACING)))
             for k in range(1, n + 1):

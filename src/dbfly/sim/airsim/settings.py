@@ -19,7 +19,7 @@ def parse_address(text: str, what: str) -> tuple[str, int]:
 
 @dataclass
 class AirSimSettings:
-    protocol: str = "dbfly"  # dbfly: simulated-time limits only; release: + the released loop's stuck/5 s rules
+    protocol: str = "dbfly"  # dbfly: simulated-time limits only | release: the released flight (release_flight.py)
     # where the simulators are: running AirSim instances, or the released scene server(s) that open them
     endpoints: list[str] = field(default_factory=lambda: ["127.0.0.1:41451"])
     scene_servers: list[str] = field(default_factory=list)  # host:port of each scene server; replaces endpoints
@@ -39,11 +39,12 @@ class AirSimSettings:
     adaptive_lookahead: float = 0.0
     flight_time_factor: float = 3.0  # moveOnPath's simulated-time limit: factor * path length / velocity + margin
     flight_time_margin_s: float = 10.0
-    # the released loop's rules (protocol=release): 20 samples under 0.1 m = stuck; 5 s wall clock
+    # the released loop's rules (protocol=release), each ending the episode as a collision: a sample
+    # under stuck_distance from the one stuck_samples - 1 earlier is stuck; a flight past wall_timeout_s
     stuck_samples: int = 20
     stuck_distance: float = 0.1
     wall_timeout_s: float = 5.0
-    poll_period_s: float = 0.1  # wall seconds between state samples while a release-loop flight runs
+    poll_period_s: float = 0.005  # wall seconds slept between state samples of a release flight
     # target asset
     spawn_target: bool = True
     target_object_name: str = "dbfly_target"
@@ -99,3 +100,22 @@ class AirSimSettings:
     @property
     def drivetrain_value(self) -> int:
         return DRIVETRAINS[self.drivetrain]
+
+
+RELEASED_CLOCK_SPEED = 10  # the released settings.json: 10 simulated seconds per wall second
+
+
+def settings_json(api_port: int = 41451, image_size: int = 1024, clock_speed: float = RELEASED_CLOCK_SPEED) -> dict:
+    """An instance's settings.json as released (cameras, 90 deg FOV, ClockSpeed 10). The clock speed
+    and the release protocol's 5 s wall-clock rule go together: a flight may last
+    wall_timeout_s x ClockSpeed simulated seconds (50 s, 50 m at 1 m/s; at ClockSpeed 1 only 5 m,
+    less than one decision's five waypoints often span)."""
+    def camera(x, pitch):
+        return {"X": x, "Y": 0, "Z": 0, "Pitch": pitch, "Roll": 0, "Yaw": 0,
+                "CaptureSettings": [{"ImageType": 0, "Width": image_size, "Height": image_size, "FOV_Degrees": 90}]}
+
+    return {"SettingsVersion": 1.2, "SimMode": "Multirotor", "ClockSpeed": clock_speed, "ViewMode": "NoDisplay",
+            "ApiServerPort": int(api_port),
+            "Vehicles": {"Drone_1": {"VehicleType": "SimpleFlight", "AutoCreate": True, "X": 0, "Y": 0, "Z": 0,
+                                     "Cameras": {"FrontCameraRecord": camera(1, 0), "DownCameraRecord": camera(0, -90)}}}}
+

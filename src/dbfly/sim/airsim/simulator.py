@@ -5,7 +5,8 @@ spawn the target asset from the episode's spawn-area record, teleport to the sta
 observe. fly: moveOnPath through the world waypoints at 1 m/s (ForwardOnly, lookahead 1,
 adaptive lookahead 0), then the vehicle state, simGetCollisionInfo and the two cameras.
 Every failure is a SimulatorFault (recoverable: the engine re-runs the episode, and the next
-reset recovers the connection) or a SimulatorError (a wrong setting or argument: sim_error)."""
+reset recovers the connection) or a SimulatorError (a wrong setting or argument: sim_error).
+protocol=release flies each decision as the released loop does (release_flight.py)."""
 from __future__ import annotations
 
 import logging
@@ -19,6 +20,7 @@ from ...data.episode import Episode, Observation, Pose
 from ...geometry import path_length
 from ..base import Flight, SimulatorError, SimulatorFault
 from .connection import Connection
+from .release_flight import fly_release
 from .scenes import EndpointPool
 from .settings import AirSimSettings
 
@@ -202,57 +204,36 @@ class AirSimSimulator:
         if self._state is None:
             raise SimulatorError("fly() before reset()")
         wps = np.asarray(waypoints_world, float).reshape(-1, 3)
-        a, v, s = self.airsim, self.s.vehicle_name, self.s
         start, _, t_start = self._state
+        try:
+            if self.s.release_rules:  # the released flight: its path handling, stuck and 5 s rules
+                state, samples, flagged, events = fly_release(self, wps)
+            else:
+                state, samples, flagged, events = self._fly_path(wps)
+            has, stamp = self._collision()
+            collided = flagged or bool(has and stamp > self._collision_stamp)
+            obs = self._observe(state)  # the views after the flight (release: after the hover)
+        except SimulatorFault:
+            self.broken = True
+            raise
+        self._state = state  # the logged pose: the next decision's body frame
+        duration = max(0.0, (state[2] - t_start) / 1e9)
+        return Flight(obs, np.array([start, *samples]), collided, duration, dict(events))
+
+    def _fly_path(self, wps: np.ndarray):
+        """protocol=dbfly: moveOnPath joined, bounded in simulated time only (timeout_sec)."""
+        a, v, s = self.airsim, self.s.vehicle_name, self.s
+        start = self._state[0]
         limit = s.flight_time_factor * path_length(np.vstack([start, wps])) / s.velocity + s.flight_time_margin_s
         path = [a.Vector3r(*map(float, w)) for w in wps]
         yaw = a.YawMode(False, 0.0)  # ForwardOnly: the yaw follows the path (AirSim refuses a yaw rate here)
         events: Counter = Counter()
-        try:
-            fut = self._call("moveOnPath", lambda c: c.moveOnPathAsync(path, s.velocity, limit, s.drivetrain_value,
-                                                                      yaw, s.lookahead, s.adaptive_lookahead, v))
-            samples = [start]
-            if s.release_rules:
-                completed = self._release_loop(fut, samples, events)
-            else:
-                completed = self._call("moveOnPath", lambda c: fut.get())  # join: simulated-time limit only
-            if completed is False:
-                events["path_incomplete"] += 1  # moveOnPath's timeout_sec ran out (or the flight was cut short)
-            state = self._read_state()
-            has, stamp = self._collision()
-            collided = bool(has and stamp > self._collision_stamp)
-            obs = self._observe(state)
-        except SimulatorFault:
-            self.broken = True
-            raise
-        samples.append(state[0])
-        duration = max(0.0, (state[2] - t_start) / 1e9)
-        return Flight(obs, np.array(samples), collided, duration, dict(events))
-
-    def _release_loop(self, fut, samples: list, events: Counter):
-        """The released loop: sample the state while the path flies; stop when stuck (stuck_samples
-        samples each under stuck_distance from the previous one) or after wall_timeout_s wall seconds."""
-        s, done = self.s, []
-        fut.attach_callback(lambda f: done.append(True))  # set when the moveOnPath reply arrives
-        t0, last, still = self.clock(), samples[0], 0
-        while not done:
-            self.sleep(s.poll_period_s)
-            p = self._read_state()[0]
-            samples.append(p)
-            still = still + 1 if np.linalg.norm(p - last) < s.stuck_distance else 0
-            last = p
-            if done:
-                break
-            if still >= s.stuck_samples:
-                events["release_stuck"] += 1
-                break
-            if self.clock() - t0 > s.wall_timeout_s:
-                events["release_timeout"] += 1
-                break
-        if not done:
-            self._call("cancelLastTask", lambda c: c.cancelLastTask(s.vehicle_name))
-            return False
-        return self._call("moveOnPath", lambda c: fut.get())
+        fut = self._call("moveOnPath", lambda c: c.moveOnPathAsync(path, s.velocity, limit, s.drivetrain_value,
+                                                                  yaw, s.lookahead, s.adaptive_lookahead, v))
+        if self._call("moveOnPath", lambda c: fut.get()) is False:
+            events["path_incomplete"] += 1  # moveOnPath's timeout_sec ran out (or the flight was cut short)
+        state = self._read_state()
+        return state, [state[0]], False, events
 
     def close(self) -> None:
         try:
