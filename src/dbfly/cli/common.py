@@ -27,7 +27,10 @@ def run_hydra(task: Callable, argv_rest: list[str], prog: str, extra_overrides: 
     """Run ``task(cfg)`` as a Hydra app named ``prog`` with the given overrides."""
     import hydra
 
-    sys.argv = [prog] + extra_overrides + argv_rest  # ours first: flags such as --cfg must follow overrides
+    # ours first: flags such as --cfg must follow overrides. Hydra's argparse reads the overrides as one
+    # positional list, so `dbfly-train -m a=1,2` would split it after ours: -m/--multirun go last.
+    multirun = [a for a in argv_rest if a in ("-m", "--multirun")]
+    sys.argv = [prog] + extra_overrides + [a for a in argv_rest if a not in multirun] + multirun
     app = hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name=config_name)(task)
     return app()
 
