@@ -55,3 +55,10 @@ bench:
     eval_every: 100
     colours: [[200, 30, 30]]
     lrs: [3.0e-3, 1.0e-3]  # side by side: the tiny recipe's fine-tuning lr and the pretraining's
+  serve:  # serve suite (not in the default list): dbfly-serve of the tiny model (random weights) on loopback
+    clients: 8  # concurrent clients, against dynamic batching (max_batch = clients) and one request at a time
+    requests_per_client: 4
+    max_wait_ms: 50.0  # serve.max_wait_ms
+    max_new_tokens: 256  # constrained decoding: full answers
+    overhead_requests: 8  # per view size / encoding, one client
+    threads: 1  # torch threads (the same for both modes)

@@ -11,7 +11,7 @@ serve:
   api_key_env: DBFLY_SERVE_API_KEY  # the key (>= 16 characters) from this environment variable...
   api_key_file: null  # ...or from this file (mode 600); never from the command line
   max_batch: 8  # steps per batched forward
-  max_wait_ms: 10.0  # how long the oldest request waits for others (only while other clients may still send)
+  max_wait_ms: 50.0  # how long the oldest request waits for others (only while other clients may still send)
   max_queue: 32  # steps waiting for a forward; a request beyond gets a "busy" reply
   max_connections: 64
   max_inflight_per_connection: 4

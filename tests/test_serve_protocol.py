@@ -40,7 +40,7 @@ def test_handshake_act_and_timings():
             assert r["type"] == "result" and r["id"] == 7 and len(r["decisions"]) == 2
             d = Decision.from_dict(r["decisions"][0])
             assert d == FixedPolicy().act([None])[0]
-            assert {"queue_ms", "inference_ms", "decode_ms", "server_ms", "batch_steps"} <= set(r["timing"])
+            assert {"queue_ms", "inference_ms", "decode_ms", "resize_ms", "server_ms", "batch_steps"} <= set(r["timing"])
     assert srv.stats["results"] == 3
 
 

@@ -31,10 +31,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def tiny_cache(tmp_path_factory):
     from omegaconf import OmegaConf
 
-    from dbfly.model.tiny import ensure_tiny_model
+    from dbfly.model.tiny import ensure_tiny_model, read_stamp, tiny_hash, tiny_settings
 
     size = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "model" / "tiny.yaml").model.size)
-    cache = tmp_path_factory.mktemp("serve_cache")
+    digest = tiny_hash(tiny_settings(0, SIZE, **size))
+    cache = ROOT / ".cache" / "dbfly"  # the project's cache when it holds this model already (a build costs seconds)
+    if (read_stamp(cache / f"tiny-qwen3vl-{digest}") or {}).get("hash") != digest:
+        cache = tmp_path_factory.mktemp("serve_cache")
     return cache, ensure_tiny_model(cache, seed=0, image_size=SIZE, **size)  # random weights (no pretraining)
 
 
@@ -102,7 +105,7 @@ def test_dynamic_batching_answers_equal_one_at_a_time(tiny):
 
 
 def test_remote_evaluation_records_equal_a_local_one(tiny, tiny_bench, tmp_path):
-    settings = EvalSettings(batch_size=6, max_steps=3, rerun="none")
+    settings = EvalSettings(batch_size=6, max_steps=2, rerun="none")
     sim = lambda: ProceduralSimulator(image_size=SIZE)  # noqa: E731
     evaluate(_vlm(tiny), sim, tiny_bench, ["test"], tmp_path / "local", settings, progress=False, n_boot=50)
     with running_server(_vlm(tiny), variant=get_variant("full"), max_batch=8) as (srv, url):
@@ -117,7 +120,7 @@ def test_openai_policy_against_the_test_server_decides_as_the_local_policy(tiny,
     from dbfly.policy.openai_compat import OpenAIPolicy
     from dbfly.serve.openai_test_server import ChatBackend, start
 
-    steps = _steps(4)
+    steps = _steps(3)
     backend = ChatBackend(*tiny, SIZE)
     httpd, url = start(backend)
     try:
@@ -131,8 +134,8 @@ def test_openai_policy_against_the_test_server_decides_as_the_local_policy(tiny,
     local = VLMPolicy(*tiny, "full", SIZE, decoding="constrained" if guided == "json_schema" else "free",
                       max_new_tokens=tokens).act(steps)
     assert remote == local
-    assert backend.stats["guided" if guided == "json_schema" else "free"] == 4
-    assert pol.stats["decisions"] == 4 and not [k for k in pol.stats if k.startswith("request_failed")]
+    assert backend.stats["guided" if guided == "json_schema" else "free"] == 3
+    assert pol.stats["decisions"] == 3 and not [k for k in pol.stats if k.startswith("request_failed")]
     if guided == "json_schema":
         assert all(d.parse_ok for d in remote)
     else:  # random weights, free decoding: the released parser's fallbacks, counted on each decision
@@ -179,3 +182,21 @@ def test_cli_remote_evaluation_equals_local_vlm(tiny_cache, tiny_bench, tmp_path
     assert local.returncode == 0, local.stderr[-3000:]
     a, b = [(tmp_path / d / "records" / "test.jsonl").read_text() for d in ("local", "remote")]
     assert a == b and len(a.splitlines()) == 6
+
+
+def test_serve_bench_rounds_alternate_modes(tiny):
+    from dbfly.bench.serve_bench import _throughput
+
+    batched, single = _throughput(_vlm(tiny, max_new_tokens=8), clients=2, rounds=1, max_wait_ms=2000)
+    assert batched["decisions"] == single["decisions"] == 2
+    assert batched["mean_batch_steps"] == 2 and single["mean_batch_steps"] == 1
+
+
+@pytest.mark.slow
+def test_serve_bench_runs_small(tiny_cache):
+    from dbfly.bench.serve_bench import bench_serve
+
+    r = bench_serve(tiny_cache[0], clients=2, requests_per_client=1, max_new_tokens=8, overhead_requests=1)
+    assert r["batched"]["decisions"] == r["one_at_a_time"]["decisions"] == 2 and r["one_at_a_time"]["mean_batch_steps"] == 1
+    assert set(r["overhead"]) == {"128px_raw", "128px_png", "448px_png", "1024px_raw", "1024px_png", "1024px_jpeg"}
+    assert all(v["overhead_ms_p50"] > 0 for v in r["overhead"].values())

@@ -4,6 +4,7 @@
     dbfly-bench bench.suites=[labelling,render]
     dbfly-bench bench.suites=[gpu]        # on a GPU node: Qwen3-VL-8B architecture, random weights, bf16
     dbfly-bench bench.suites=[vision]     # how fast the tiny model learns to see a red square, per patch init and seed
+    dbfly-bench bench.suites=[serve]      # dbfly-serve: 8 clients batched vs one at a time; loopback overhead per request
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from omegaconf import DictConfig
 
 from .common import run_dir, run_hydra, write_json
 
-SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision")
+SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision", "serve")
 
 
 def _tiny_model_size() -> dict:
@@ -27,6 +28,14 @@ def _tiny_model_size() -> dict:
 
     tiny = OmegaConf.load(Path(CONFIG_DIR) / "model" / "tiny.yaml").model
     return {"size": OmegaConf.to_container(tiny.size), "image_size": int(tiny.image_size)}
+
+
+def _serve_suite(cfg: DictConfig) -> dict:
+    from omegaconf import OmegaConf
+
+    from ..bench.serve_bench import bench_serve
+
+    return bench_serve(cache_dir=cfg.paths.cache_dir, **OmegaConf.to_container(cfg.bench.serve, resolve=True))
 
 
 def task(cfg: DictConfig):
@@ -47,6 +56,7 @@ def task(cfg: DictConfig):
                       "gpu": lambda: gpu_bench.bench_gpu(**OmegaConf.to_container(cfg.bench.gpu, resolve=True)),
                       "vision": lambda: vision_probe.bench_vision(**OmegaConf.to_container(cfg.bench.vision, resolve=True),
                                                                   **_tiny_model_size()),
+                      "serve": lambda: _serve_suite(cfg),
                       }[s]()
         print(json.dumps(results[s], indent=2), flush=True)
     path = write_json(run_dir() / "bench.json", results)

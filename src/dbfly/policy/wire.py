@@ -227,17 +227,11 @@ class WireStep:
     orientation_xyzw: "list[float] | None" = None
 
 
-def decode_item(item: dict, where: str, limits: Limits, resize_to: "int | None" = None) -> WireStep:
-    """A checked STEP map -> WireStep (images decoded; resized at once to the model's input size when
-    given, which is what the policy does to them anyway, so that queued requests hold small arrays)."""
-    views = [decode_image(item[k], f"{where}.{k}", limits) for k in ("front", "down")]
-    if resize_to is not None:
-        from ..model.loading import resize_views
-
-        views = resize_views(views, resize_to)
+def step_from(item: dict, front: np.ndarray, down: np.ndarray) -> WireStep:
+    """A checked STEP map and its decoded views -> WireStep."""
     pose = item.get("pose") or {}
     return WireStep(item["episode_id"], item["step"], item["instruction"], item["prior"], item.get("corridor_state"),
-                    views[0], views[1], pose.get("position"), pose.get("orientation_xyzw"))
+                    front, down, pose.get("position"), pose.get("orientation_xyzw"))
 
 
 def decisions_from_wire(objs: Any, n: int) -> list[Decision]:

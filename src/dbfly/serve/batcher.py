@@ -25,7 +25,19 @@ class Busy(Exception):
 class _Pending:
     steps: Sequence
     future: asyncio.Future
+    on_done: "Callable[[], None] | None" = None  # called as the answer is set (before its reply is sent)
     enqueued: float = field(default_factory=time.perf_counter)
+
+    def settle(self, result=None, exc: "BaseException | None" = None) -> None:
+        if self.on_done is not None:
+            self.on_done()
+            self.on_done = None
+        if self.future.done():
+            return
+        if exc is not None:
+            self.future.set_exception(exc)
+        else:
+            self.future.set_result(result)
 
 
 class Batcher:
@@ -60,18 +72,17 @@ class Batcher:
             except asyncio.CancelledError:
                 pass
         while self._queue:  # what was never run is answered, not dropped silently
-            p = self._queue.popleft()
-            if not p.future.done():
-                p.future.set_exception(ConnectionAbortedError("server shutting down"))
+            self._queue.popleft().settle(exc=ConnectionAbortedError("server shutting down"))
         self._worker.shutdown(wait=False, cancel_futures=True)
 
-    def submit(self, steps: Sequence) -> asyncio.Future:
-        """Queue one request's steps; its future gives (decisions, timing). Busy when full."""
+    def submit(self, steps: Sequence, on_done: "Callable[[], None] | None" = None) -> asyncio.Future:
+        """Queue one request's steps; its future gives (decisions, timing). Busy when full (on_done
+        not called); else ``on_done()`` runs the moment the answer (or error) is set."""
         n = len(steps)
         if self._queued + n > self.max_queue:
             raise Busy(f"queue full ({self._queued} of {self.max_queue} steps waiting)")
         fut = asyncio.get_running_loop().create_future()
-        self._queue.append(_Pending(steps, fut))
+        self._queue.append(_Pending(steps, fut, on_done))
         self._queued += n
         self.stats["queue_peak_steps"] = max(self.stats["queue_peak_steps"], self._queued)
         self._wake.set()
@@ -112,7 +123,12 @@ class Batcher:
                 await self._wake.wait()
                 continue
             await self._gather()
-            batch = [p for p in self._take() if not p.future.cancelled()]
+            batch = []
+            for p in self._take():
+                if p.future.cancelled():  # its client went away while it waited
+                    p.settle()
+                else:
+                    batch.append(p)
             if not batch:
                 continue
             steps = [s for p in batch for s in p.steps]
@@ -129,14 +145,8 @@ class Batcher:
             i = 0
             for p in batch:
                 n = len(p.steps)
-                if p.future.done():
-                    i += n
-                    continue
-                if err is not None:
-                    p.future.set_exception(err)
-                else:
-                    timing = {"queue_ms": 1e3 * (t0 - p.enqueued), "inference_ms": 1e3 * (t1 - t0), "batch_steps": len(steps)}
-                    p.future.set_result((decisions[i:i + n], timing))
+                timing = {"queue_ms": 1e3 * (t0 - p.enqueued), "inference_ms": 1e3 * (t1 - t0), "batch_steps": len(steps)}
+                p.settle(exc=err) if err is not None else p.settle((decisions[i:i + n], timing))
                 i += n
 
     def _act_chunked(self, steps: list) -> list:

@@ -11,10 +11,11 @@ import logging
 import threading
 import time
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
 from .. import __version__
-from ..policy.wire import PROTOCOL_VERSION, Limits, WireError, check_act, decode_item, error, pack, unpack
+from ..policy.wire import PROTOCOL_VERSION, Limits, WireError, check_act, decode_image, error, pack, step_from, unpack
 from .auth import AUTH_HEADER, check_bind, key_matches
 from .batcher import Batcher, Busy
 
@@ -28,7 +29,7 @@ class ServeSettings:
     host: str = "127.0.0.1"
     port: int = 8765  # 0: any free port (tests)
     max_batch: int = 8  # steps per forward
-    max_wait_ms: float = 10.0  # how long the oldest request waits for company
+    max_wait_ms: float = 50.0  # how long the oldest request waits for company (only while others may come)
     max_queue: int = 32  # steps waiting; beyond: "busy"
     max_connections: int = 64
     max_inflight_per_connection: int = 4  # requests of one connection being decoded, queued or run
@@ -51,6 +52,7 @@ class ServeSettings:
 class _Conn:
     def __init__(self, ws):
         self.ws, self.hello, self.inflight = ws, False, 0
+        self.pending = 0  # requests not yet answered by the batcher (decoding, queued or in a forward)
         self.lock = asyncio.Lock()  # one frame at a time from the reply tasks
         self.tasks: set[asyncio.Task] = set()
 
@@ -79,6 +81,7 @@ class PolicyServer:
         self._conns: set = set()
         self._bg: set = set()
         self._inflight = 0  # requests of all connections being decoded, queued or run
+        self._decoder = ThreadPoolExecutor(max_workers=4, thread_name_prefix="dbfly-decode")
         self._decoding = 0  # requests being validated / decoded (not yet queued)
         self._clients: set = set()  # connections past the handshake
         self.batcher: "Batcher | None" = None
@@ -189,6 +192,7 @@ class PolicyServer:
                 raise WireError("busy", f"{conn.inflight} requests of this connection in flight "
                                         f"(limit {self.s.max_inflight_per_connection})")
             conn.inflight += 1
+            conn.pending += 1
             self._inflight += 1
             self.stats["inflight_peak"] = max(self.stats["inflight_peak"], self._inflight)
             self._spawn(self._act(conn, rid, items), conn.tasks)
@@ -197,17 +201,32 @@ class PolicyServer:
 
     def _expected(self) -> int:
         """Requests that may still join the batch being gathered (see Batcher)."""
-        return self._decoding + sum(1 for c in self._clients if c.inflight == 0)
+        return self._decoding + sum(1 for c in self._clients if c.pending == 0)
 
-    def _decode(self, items: list) -> list:
-        return [decode_item(it, f"items[{i}]", self.s.limits, self.served.image_size) for i, it in enumerate(items)]
+    async def _decode(self, items: list) -> "tuple[list, float, float]":
+        """(steps, decode ms, resize ms): every view decoded in parallel off the event loop (PIL releases
+        the GIL: two 1024 px PNGs cost one decode's time on two cores), then resized to the model's input
+        size (the resize a local policy does inside act; done here so that queued requests hold small arrays)."""
+        loop, lim, size = asyncio.get_running_loop(), self.s.limits, self.served.image_size
+        t0 = time.perf_counter()
+        views = await asyncio.gather(*[loop.run_in_executor(self._decoder, decode_image, it[k], f"items[{i}].{k}", lim)
+                                       for i, it in enumerate(items) for k in ("front", "down")])
+        t1 = time.perf_counter()
+        if size is not None:
+            from ..model.loading import resize_views
+
+            views = await asyncio.gather(*[loop.run_in_executor(self._decoder, lambda v=v: resize_views([v], size)[0])
+                                           for v in views])
+        t2 = time.perf_counter()
+        steps = [step_from(it, views[2 * i], views[2 * i + 1]) for i, it in enumerate(items)]
+        return steps, 1e3 * (t1 - t0), 1e3 * (t2 - t1)
 
     async def _act(self, conn: _Conn, rid, items: list) -> None:
         from websockets.exceptions import ConnectionClosed
 
         t0 = time.perf_counter()
         try:
-            reply = await self._answer(rid, items, t0)
+            reply = await self._answer(conn, rid, items, t0)
             await conn.send(reply)
             self.stats["results" if reply["type"] == "result" else f"error:{reply['code']}"] += 1
         except ConnectionClosed:
@@ -216,24 +235,36 @@ class PolicyServer:
             conn.inflight -= 1
             self._inflight -= 1
 
-    async def _answer(self, rid, items: list, t0: float) -> dict:
+    async def _answer(self, conn: _Conn, rid, items: list, t0: float) -> dict:
+        answered = [False]
+
+        def done():  # the client may send again: the batcher now expects it (before the reply is even sent)
+            if not answered[0]:
+                answered[0] = True
+                conn.pending -= 1
+
+        try:
+            return await self._answer_pending(rid, items, t0, done)
+        finally:
+            done()
+
+    async def _answer_pending(self, rid, items: list, t0: float, done) -> dict:
         self._decoding += 1
         try:
-            steps = await asyncio.to_thread(self._decode, items)  # off the event loop: PNGs of 1024 px take ms
+            steps, decode_ms, resize_ms = await self._decode(items)
         except WireError as e:
             return error(e.code, e.message, rid)
         finally:
             self._decoding -= 1
-        t1 = time.perf_counter()
         try:
-            decisions, timing = await self.batcher.submit(steps)
+            decisions, timing = await self.batcher.submit(steps, on_done=done)
         except Busy as e:
             return error("busy", str(e), rid, retry_after_ms=max(10.0, self.s.max_wait_ms))
         except ConnectionAbortedError as e:
             return error("shutting_down", str(e), rid)
         except Exception as e:  # noqa: BLE001 - the policy failed on this batch: said, counted, server goes on
             return error("policy_error", f"{type(e).__name__}: {e}", rid)
-        timing.update(decode_ms=1e3 * (t1 - t0), server_ms=1e3 * (time.perf_counter() - t0))
+        timing.update(decode_ms=decode_ms, resize_ms=resize_ms, server_ms=1e3 * (time.perf_counter() - t0))
         return {"type": "result", "id": rid, "decisions": [d.to_dict() for d in decisions], "timing": timing}
 
     # ------------------------------------------------------------------ life
@@ -260,6 +291,7 @@ class PolicyServer:
             raise
         finally:
             await self.batcher.stop()
+            self._decoder.shutdown(wait=False, cancel_futures=True)
             for t in list(self._bg):
                 t.cancel()
 
