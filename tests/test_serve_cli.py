@@ -43,3 +43,30 @@ def test_refusals(tmp_path, args, words):
                         f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, env=env, capture_output=True, text=True,
                        timeout=60)
     assert r.returncode != 0 and words in r.stdout + r.stderr, r.stdout + r.stderr
+
+
+def test_eval_policy_remote_against_dbfly_serve(tiny_bench, tmp_path):
+    """dbfly-eval policy=remote through conf/policy/remote.yaml against dbfly-serve policy=fixed: the
+    records of the fixed policy flown locally; the client's counters in policy_stats.json."""
+    from dbfly.evaluation.rollout import EvalSettings
+    from dbfly.evaluation.runner import evaluate
+    from dbfly.policy.baselines import FixedPolicy
+    from dbfly.sim.procedural import ProceduralSimulator
+
+    proc, url, log = start_serve(["policy=fixed", f"hydra.run.dir={tmp_path / 'serve'}"], tmp_path, ENV)
+    try:
+        r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "policy=remote", f"policy.url={url}",
+                            f"data.root={tiny_bench}", "data.split=test", "eval.max_steps=3", "eval.batch_size=4",
+                            "eval.progress=false", "eval.rerun=none", f"hydra.run.dir={tmp_path / 'remote'}"],
+                           cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=120)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(30)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert "policy counters:" in r.stdout
+    stats = json.loads((tmp_path / "remote" / "policy_stats.json").read_text())
+    assert stats["requests"] >= 3 and stats["connects"] == 1 and "timeouts" not in stats
+    evaluate(FixedPolicy(), lambda: ProceduralSimulator(image_size=128), tiny_bench, ["test"], tmp_path / "local",
+             EvalSettings(batch_size=4, max_steps=3, rerun="none"), progress=False, n_boot=50)
+    a, b = [(tmp_path / d / "records" / "test.jsonl").read_text() for d in ("local", "remote")]
+    assert a == b

@@ -33,6 +33,16 @@ def build_policy(cfg: DictConfig):
     return policy
 
 
+def write_policy_stats(policy, out) -> None:
+    """The policy's own counters (a remote policy's retries, reconnects and timeouts; an OpenAI policy's
+    failed requests; a VLM's tokens) into policy_stats.json, and one line on the console."""
+    stats = getattr(policy, "stats", None) or getattr(getattr(policy, "policy", None), "stats", None)
+    if stats:
+        write_json(out / "policy_stats.json", dict(stats))
+        print("policy counters: " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                               for k, v in sorted(stats.items())))
+
+
 def build_settings(cfg: DictConfig):
     """The evaluation settings, validated by key (EvalSettings refuses e.g. eval.batch_size=0)."""
     from ..evaluation.rollout import EvalSettings
@@ -140,6 +150,7 @@ def task(cfg: DictConfig):
                                n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed),
                                fingerprint=run_fingerprint(cfg, splits, model_identity(cfg)),
                                resume=str(cfg.eval.resume), max_target_match_m=cfg.data.max_target_match_m)
+            write_policy_stats(policy, out)
             tracker.finish(ok=True)
         except BaseException:
             tracker.finish(ok=False)
