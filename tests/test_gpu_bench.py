@@ -2,14 +2,9 @@
 import pytest
 import torch
 
-from dbfly.bench.gpu_bench import QWEN3VL_8B, build_config, bench_gpu, synthetic_sample
+from dbfly.bench.gpu_bench import CPU_SCALE, QWEN3VL_8B, bench_gpu, build_config, build_model, synthetic_sample
 
-SMALL_TEXT = {"hidden_size": 64, "intermediate_size": 128, "num_hidden_layers": 2, "num_attention_heads": 2,
-              "num_key_value_heads": 1, "head_dim": 32, "vocab_size": 151936,
-              "rope_parameters": {"rope_type": "default", "rope_theta": 5e6, "mrope_interleaved": True,
-                                  "mrope_section": [8, 4, 4]}}
-SMALL_VISION = {"depth": 2, "hidden_size": 32, "intermediate_size": 64, "num_heads": 2, "out_hidden_size": 64,
-                "deepstack_visual_indexes": [0, 1]}
+SMALL_TEXT, SMALL_VISION = CPU_SCALE["text"], CPU_SCALE["vision"]
 
 
 def test_the_8b_configuration_has_the_published_size():
@@ -19,6 +14,30 @@ def test_the_8b_configuration_has_the_published_size():
         model = Qwen3VLForConditionalGeneration(build_config(QWEN3VL_8B))
     n = sum(p.numel() for p in model.parameters())
     assert 8.7e9 < n < 8.85e9, n  # Qwen3-VL-8B: 8.77B parameters
+
+
+def test_the_model_is_built_in_its_dtype_without_a_float32_copy():
+    """Every tensor the build creates is recorded: in bf16 no float32 tensor bigger than a rotary
+    table appears (a build in fp32 then .to(bf16) makes the 151936 x 64 embedding in fp32 first)."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+    from torch.utils._pytree import tree_leaves
+
+    class LargestFloat32(TorchDispatchMode):
+        largest = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            out = func(*args, **(kwargs or {}))
+            for t in tree_leaves(out):
+                if isinstance(t, torch.Tensor) and t.dtype == torch.float32:
+                    self.largest = max(self.largest, t.numel())
+            return out
+
+    cfg = build_config(text=SMALL_TEXT, vision=SMALL_VISION)
+    with LargestFloat32() as seen:
+        model = build_model(cfg, "cpu", torch.bfloat16)
+    assert {p.dtype for p in model.parameters()} == {torch.bfloat16}
+    assert seen.largest < 10_000, seen.largest  # 151936 * 64 = 9.7M elements for an fp32 embedding
+    assert torch.get_default_dtype() == torch.float32  # restored
 
 
 def test_synthetic_sample_is_shaped_like_a_real_one():
@@ -41,7 +60,11 @@ def test_bench_gpu_runs_its_code_path_on_cpu(checkpointing):
     assert r["activation_checkpointing"] is checkpointing
     assert r["new_tokens"] == 12 and r["visual_tokens_per_image"] == 4
     assert 0 < r["trainable_parameters"] < r["parameters"]  # LoRA only
-    assert r["train_peak_gb"] is None and r["train_step_s"] > 0 and torch.isfinite(torch.tensor(r["loss"]))
+    assert r["train_step_s"] > 0 and torch.isfinite(torch.tensor(r["loss"]))
+    # memory is a GPU reading: allocated and reserved peaks, and fits_40gb, are None on CPU
+    for k in ("build", "train", "decision"):
+        assert r[f"{k}_peak_allocated_gb"] is None and r[f"{k}_peak_reserved_gb"] is None
+    assert r["fits_40gb"] is None and r["parameter_dtypes"] == ["torch.float32"]
 
 
 def test_bench_gpu_refuses_cuda_without_a_gpu():
