@@ -23,6 +23,7 @@ import numpy as np
 from dbfly.deliberation.corridor import corridor_state_online
 from dbfly.deliberation.presets import get_thresholds
 from dbfly.geometry import body_to_world, quat_to_yaw, yaw_to_quat
+from dbfly.model.loading import resize_views
 from dbfly.policy.decision import CORRIDOR_STATES, Decision
 from dbfly.policy.remote import PolicyClient, RemoteError, RemoteTimeout, RemoteUnavailable, api_key_from
 from dbfly.policy.wire import encode_item
@@ -65,9 +66,12 @@ def fly(client: PolicyClient, vehicle, instruction: str, prior: str, episode_id:
     """One flight; what happened (steps, faults, why it ended)."""
     th = get_thresholds("paper")
     _, _, start_p, start_q = vehicle.observe()
+    size = (client.handshake or {}).get("image_size")
     faults = 0
     for step in range(max_steps):
         front, down, p, q = vehicle.observe()
+        if size:  # the server's own bicubic resize, done here: the same model input, a fraction of the bytes
+            front, down = resize_views((front, down), int(size))
         corridor = CORRIDOR_STATES[int(corridor_state_online(p, start_p, start_q, prior, th))]
         pose = type("Pose", (), {"position": p, "orientation_xyzw": q})
         item = encode_item(episode_id, step, instruction, prior, corridor, front, down, pose, encoding)

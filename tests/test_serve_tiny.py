@@ -200,3 +200,30 @@ def test_serve_bench_runs_small(tiny_cache):
     assert r["batched"]["decisions"] == r["one_at_a_time"]["decisions"] == 2 and r["one_at_a_time"]["mean_batch_steps"] == 1
     assert set(r["overhead"]) == {"128px_raw", "128px_png", "448px_png", "1024px_raw", "1024px_png", "1024px_jpeg"}
     assert all(v["overhead_ms_p50"] > 0 for v in r["overhead"].values())
+
+
+@pytest.mark.slow
+def test_cli_eval_policy_openai_against_the_test_server(tiny_cache, tiny_bench, tmp_path):
+    """dbfly-eval policy=openai (conf/policy/openai.yaml) against the OpenAI-compatible test server
+    (python -m dbfly.serve.openai_test_server) answering with the tiny model."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    log = tmp_path / "oa.log"
+    srv = subprocess.Popen([sys.executable, "-m", "dbfly.serve.openai_test_server", "--model-dir", str(tiny_cache[1]),
+                            "--image-size", str(SIZE), "--port", "0"], stdout=open(log, "w"), stderr=subprocess.STDOUT,
+                           cwd=tmp_path, env=env)
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and "test server at" not in log.read_text():
+            time.sleep(0.1)
+        url = log.read_text().split("test server at ")[1].split()[0]
+        r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "policy=openai", f"policy.base_url={url}",
+                            "policy.model=tiny", f"data.root={tiny_bench}", "data.split=test", "eval.max_steps=2",
+                            "eval.progress=false", "eval.rerun=none", f"hydra.run.dir={tmp_path / 'run'}"],
+                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        srv.terminate()
+        srv.wait(30)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    recs = [json.loads(x) for x in (tmp_path / "run" / "records" / "test.jsonl").read_text().splitlines()]
+    assert len(recs) == 6 and all(d["parse_ok"] for rec in recs for d in rec["decisions"])  # guided: always parses
+    assert json.loads((tmp_path / "run" / "policy_stats.json").read_text())["decisions"] == sum(r["steps"] for r in recs)

@@ -40,6 +40,12 @@ class ServeSettings:
     ping_interval_s: "float | None" = 20.0
     open_timeout_s: float = 10.0
 
+    def __post_init__(self):
+        bad = [f"serve.{k}={v}" for k, v in asdict(self).items()
+               if k.startswith("max_") and not (isinstance(v, (int, float)) and (v >= 0 if k == "max_wait_ms" else v > 0))]
+        if bad:
+            raise ValueError(f"refused: {', '.join(bad)} (limits must be positive; max_wait_ms >= 0)")
+
     @property
     def max_bytes(self) -> int:
         return int(self.max_message_mb * 2**20)
