@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import optuna
 import pytest
@@ -48,10 +49,11 @@ def test_optuna_search_prunes_a_poor_trial_and_completes_on_val_sr(tiny_bench, t
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     done, pruned = optuna.load_study(study_name="dbfly_optuna_search", storage=f"sqlite:///{logs / 'optuna.db'}").trials
     assert (done.state, pruned.state) == (TrialState.COMPLETE, TrialState.PRUNED)
+    assert Path(done.user_attrs["job_dir"]).parent == Path(pruned.user_attrs["job_dir"]).parent == tmp_path / "sweep"
     assert done.params["train.lr"] == 5e-3 and pruned.params["train.lr"] == 1e-4
     # 4 batches an epoch, validation every 0.25 epoch: after global steps 1, 2, 3, each reported as
     # -val/loss (the CSV logger files a mid-epoch validation under the preceding batch's index)
-    job = tmp_path / "sweep" / done.user_attrs["job_dir"].rsplit("/", 1)[-1]
+    job = Path(done.user_attrs["job_dir"])
     losses = val_losses(job)
     assert sorted(done.intermediate_values) == [1, 2, 3] and len(losses) == 3
     assert [done.intermediate_values[s] for s in (1, 2, 3)] == pytest.approx([-losses[s] for s in sorted(losses)])
@@ -61,7 +63,7 @@ def test_optuna_search_prunes_a_poor_trial_and_completes_on_val_sr(tiny_bench, t
     assert sorted(x["id"] for x in recs) == sorted(summary["data"]["val_episodes"]) and len(recs) == 2
     assert done.value == summary["val_SR"] == pytest.approx(100.0 * sum(x["success"] for x in recs) / len(recs))
     # the pruned trial stopped at its first report, worse than the median (= the one complete trial)
-    pjob = tmp_path / "sweep" / pruned.user_attrs["job_dir"].rsplit("/", 1)[-1]
+    pjob = Path(pruned.user_attrs["job_dir"])
     assert list(pruned.intermediate_values) == [1]
     assert [pruned.intermediate_values[1]] == pytest.approx([-v for v in val_losses(pjob).values()])
     assert pruned.intermediate_values[1] < done.intermediate_values[1]
