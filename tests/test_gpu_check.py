@@ -1,4 +1,4 @@
-"""scripts/gpu_check.sh, the GPU check for one call on a lent device, run here at CPU scale: every
+""".ci/gpu_check.sh, the GPU check for one call on a lent device, run here at CPU scale: every
 module its Python processes import (from dbfly or the test it runs) is in the device image's
 package list or in the carried wheels, and nothing on the path imports Hydra."""
 import json
@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "scripts" / "gpu_check.sh"
+SCRIPT = ROOT / ".ci" / "gpu_check.sh"
 OURS = ("dbfly", "test_gpu_bench", "conftest", "helpers")  # code that travels with the working tree
 
 # Loaded into every Python process of the script (PYTHONPATH): records who imports what.
@@ -68,7 +68,7 @@ def test_gpu_check_script_runs_at_cpu_scale_on_the_image_packages_alone(tmp_path
     # every third-party module our code imports belongs to a distribution that is there
     direct = {m for x in runs for m in x["direct"]} - set(sys.stdlib_module_names) - {"dbfly", "helpers"}
     dists = packages_distributions()
-    available = names(ROOT / "scripts" / "gpu_image_packages.txt") | names(ROOT / "scripts" / "gpu_wheels.txt")
+    available = names(ROOT / ".ci" / "gpu_image_packages.txt") | names(ROOT / ".ci" / "gpu_wheels.txt")
     missing = {m: dists.get(m) for m in direct if not {norm(d) for d in dists.get(m, [m])} & available}
     assert not missing, missing
     assert {"torch", "transformers", "peft", "lightning"} <= direct  # the hook saw the bench path
@@ -78,6 +78,6 @@ def test_gpu_check_script_runs_at_cpu_scale_on_the_image_packages_alone(tmp_path
 
 def test_image_package_list_holds_what_the_issue_names():
     """A guard on the copied list itself: the image's framework packages, and no Hydra."""
-    image = names(ROOT / "scripts" / "gpu_image_packages.txt")
+    image = names(ROOT / ".ci" / "gpu_image_packages.txt")
     assert {"torch", "transformers", "peft", "lightning", "numpy", "pytest"} <= image
     assert not {"hydra-core", "omegaconf", "antlr4-python3-runtime"} & image
