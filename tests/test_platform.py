@@ -115,9 +115,14 @@ def test_demo_smoke_sweep_tracks_and_reports(tiny_bench, tmp_path):
     # the DBFly row's Test NE equals the mean final distance of the full job's records (cap 500 m)
     recs = [json.loads(x) for x in (jobs["full"] / "records" / "test.jsonl").read_text().splitlines()]
     d = [x["final_distance"] for x in recs if x["final_distance"] <= 500]
-    row = next(line for line in md.splitlines() if line.startswith("| DBFly"))
-    cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[5] == f"{sum(d) / len(d):.2f}" and cells[6] == "16.83"  # ours, then the paper's Test NE
+    def cells(label):  # Method, Seeds, then Test SR, OSR, NE, SPL, ...
+        row = next(line for line in md.splitlines() if line.startswith(f"| {label} |"))
+        return [c.strip() for c in row.strip().strip("|").split("|")]
+    ours, paper = cells("DBFly (ours)"), cells("DBFly (paper)")
+    assert ours[1] == "1" and float(ours[4]) == pytest.approx(sum(d) / len(d), abs=0.05)  # one decimal
+    assert paper[4] == "16.83"  # the paper's Test NE, its own row
+    page = (tmp_path / "rep" / "table3_ablation" / "index.html").read_text()  # the jobs' MLflow runs, from the parent's tags
+    assert parent in page and all(df.loc[df["run_name"] == n, "run_id"].iloc[0] in page for n in ("full", "wo_vgsd"))
     assert (tmp_path / "rep" / "table3_ablation" / "sr_spl.png").stat().st_size > 1000
     # the report is logged to the parent run
     from mlflow import MlflowClient

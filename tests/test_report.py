@@ -1,13 +1,12 @@
-"""Report tables (paper layout, paper numbers beside ours) and plots."""
+"""Report tables (the paper's layout: method rows, ours and the paper's as rows of their own) and plots."""
 import math
 import re
 
 import numpy as np
 import pytest
 
-from dbfly.report.tables import (
-    STUDIES, aggregate, load_paper_results, study_table, t975, to_latex, to_markdown, write_report,
-)
+from dbfly.report.render import compact, to_latex, to_markdown, write_report
+from dbfly.report.tables import STUDIES, aggregate, display_rows, load_paper_results, study_table, t975
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -78,7 +77,10 @@ def test_learner_levers_study_has_no_paper_cells():
     assert t.loc["Pretrained tiny base (default)", ("test", "SR", "ours")] == pytest.approx(50.0)
     assert t.loc[:, (slice(None), slice(None), "paper")].isna().all().all()
     md = to_markdown(t, "learner_levers")
-    assert "No paper counterpart" in md and "Tables 2-4" not in md
+    assert "No paper counterpart" in md and "(paper)" not in md and "(ours)" not in md
+    rows = [ln for ln in md.splitlines() if ln.startswith("| ")][1:]
+    assert [ln.split(" | ")[0][2:] for ln in rows] == list(t.index)  # one row per lever, no paper rows
+    assert rows[0].split(" | ")[1] == "1" and rows[1].split(" | ")[1] == "2"  # seeds
 
 
 def test_study_table_paper_beside_ours():
@@ -107,34 +109,67 @@ def test_study_table_paper_beside_ours():
     assert t4.loc[:, (slice(None), slice(None), "ours")].isna().all().all()
 
 
-def test_markdown_and_latex():
+def _md_rows(md):
+    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
+    return lines[0], {ln.strip("|").split("|")[0].strip(): [c.strip() for c in ln.strip().strip("|").split("|")]
+                      for ln in lines[2:]}
+
+
+def test_compact_numbers():
+    assert [compact(v) for v in (8.0, 12.71, 0.04, -0.04, 42.75, 100.0)] == ["8", "12.7", "0", "0", "42.8", "100"]
+
+
+def test_markdown_in_the_papers_layout():
     t = study_table("table4_sampling", aggregate(_jobs()), load_paper_results())
     md = to_markdown(t, "table4_sampling")
-    lines = [ln for ln in md.splitlines() if ln.startswith("|")]
-    assert lines[0].startswith("| Method | Test SR ↑ | Test SR (paper) | Test OSR ↑")
-    assert "Test UO SPL (paper)" in lines[0] and "Test US NE ↓" in lines[0]
-    ncell = lines[0].count(" | ") + 1
-    assert all(ln.count(" | ") + 1 == ncell for ln in lines[2:]) and len(lines) == 2 + 4
-    dbfly = next(ln for ln in lines if ln.startswith("| DBFly "))
-    assert "| 50.00 ± 127.06 | 62.50 |" in dbfly  # ours, then the paper's value
-    assert "Tables 2-4" in md and "not comparable" in md
-    one = to_markdown(study_table("table2_comparison", aggregate(_jobs()), None), "table2_comparison")
-    assert "| 10.00 [2.50, 20.00] | 0.66 |" in one  # single seed: bootstrap interval
+    head, rows = _md_rows(md)
+    metrics = [f"{s} {m}" for s in ("Test", "Test UO", "Test US") for m in ("SR ↑", "OSR ↑", "NE ↓", "SPL ↑")]
+    assert head == "| " + " | ".join(["Method", "Seeds"] + metrics) + " |"  # 14 columns, not 26
+    # per method our row, then the paper's; only DBFly ran
+    assert list(rows) == ["w/o C&V (ours)", "w/o C&V (paper)", "w/o C&V&S (ours)", "w/o C&V&S (paper)",
+                          "w/o S (ours)", "w/o S (paper)", "DBFly (ours)", "DBFly (paper)"]
+    assert all(len(r) == 14 for r in rows.values())
+    ours, paper = rows["DBFly (ours)"], rows["DBFly (paper)"]
+    # SR 40 and 60 over two seeds: mean 50, sd 14.142, half-width t(0.975, 1) * sd / sqrt(2) = 12.706 * 10
+    half = 12.7062 * np.std([40.0, 60.0], ddof=1) / math.sqrt(2)
+    assert ours[1] == "2" and ours[2] == f"50 ±{half:.1f}" == "50 ±127.1"
+    # NE 10 and 14: mean 12, half-width 12.706 * 2
+    assert ours[4] == f"12 ±{12.7062 * np.std([10.0, 14.0], ddof=1) / math.sqrt(2):.1f}" == "12 ±25.4"
+    assert ours[10:] == ["–"] * 4  # no Test US run of ours
+    assert paper[1] == "" and paper[2] == "62.50" and paper[4] == "16.83"  # the paper's Table 4 DBFly row
+    assert rows["w/o C&V&S (paper)"][3] == "59.51" and rows["w/o S (ours)"][1:] == ["–"] * 13
+    assert "rows marked (paper): the DBFly paper's Table 4" in md and "not comparable" in md
+    assert "Episodes per seed: Test 10, Test UO 10, Test US –." in md
 
+    one = to_markdown(study_table("table2_comparison", aggregate(_jobs()), None), "table2_comparison")
+    _, rows2 = _md_rows(one)
+    assert rows2["Random (ours)"][1:3] == ["1", "10 [2.5, 20]"]  # single seed: its bootstrap interval
+    assert rows2["Random (paper)"][2] == "0.66"
+    assert "Qwen2.5-VL-7B (zero-shot) (paper)" in rows2 and "Qwen2.5-VL-7B (zero-shot) (ours)" not in rows2
+    assert rows2["TravelUAV-style (ours)"][1] == "–" and rows2["TravelUAV (paper)"][2] == "25.00"
+    assert "Random (ours) 8/–/–; DBFly (ours) 10/10/–" in one  # episodes differ between rows
+    kinds = [r.source for r in display_rows(study_table("table2_comparison", aggregate(_jobs()), None))]
+    assert kinds.count("paper") == 7 and kinds.count("ours") == 6
+
+
+def test_latex_in_the_papers_layout():
+    t = study_table("table4_sampling", aggregate(_jobs()), load_paper_results())
     tex = to_latex(t, "table4_sampling")
-    for s in (r"\toprule", r"\midrule", r"\bottomrule", r"\multicolumn{8}{c}{Test}", r"\multicolumn{8}{c}{Test UO}",
-              r"\multicolumn{8}{c}{Test US}", r"\cmidrule(lr){2-9}", r"\cmidrule(lr){10-17}", r"\cmidrule(lr){18-25}",
-              r"w/o C\&V\&S", r"\textuparrow", r"\textdownarrow"):
+    for s in (r"\toprule", r"\midrule", r"\bottomrule", r"\multicolumn{4}{c}{Test}", r"\multicolumn{4}{c}{Test UO}",
+              r"\multicolumn{4}{c}{Test US}", r"\cmidrule(lr){3-6}", r"\cmidrule(lr){7-10}", r"\cmidrule(lr){11-14}",
+              r"w/o C\&V\&S (paper)", r"\textuparrow", r"\textdownarrow", r"\multirow{2}{*}{Seeds}"):
         assert s in tex, s
     assert tex.index(r"\toprule") < tex.index(r"\midrule") < tex.index(r"\bottomrule")
     body = tex[tex.index(r"\midrule"):tex.index(r"\bottomrule")]
     rows = [ln for ln in body.splitlines() if ln.rstrip().endswith(r"\\")]
-    assert len(rows) == 4
-    for ln in rows:  # exactly the column separators are unescaped: 1 + 3 splits x 4 metrics x 2 = 25 columns
-        assert len(re.findall(r"(?<!\\)&", ln)) == 24, ln
+    assert len(rows) == 8
+    for ln in rows:  # exactly the column separators are unescaped: method, seeds, 3 splits x 4 metrics = 14 columns
+        assert len(re.findall(r"(?<!\\)&", ln)) == 13, ln
+    # DBFly (ours and the paper's) set apart by a rule, as in the paper
+    assert body.count(r"\midrule") == 2 and body.rindex(r"\midrule") < body.index("DBFly (ours)")
     caption = next(ln for ln in tex.splitlines() if ln.startswith(r"\caption"))
-    assert re.search(r"(?<!\\)[&%_#]", caption) is None
-    assert r"{\scriptsize$\pm$127.06}" in tex
+    assert re.search(r"(?<!\\)[&%_#]", caption) is None and "–" not in tex
+    assert r"50{\scriptsize$\pm$127.1}" in tex and "& 62.50 &" in tex
 
 
 def test_write_report(tmp_path):
@@ -168,3 +203,26 @@ def test_plots(tmp_path):
     assert _png_ok(plot_label_distribution(stats, tmp_path / "labels.png"))
     with pytest.raises(KeyError):
         plot_label_distribution({"test": {}}, tmp_path / "x.png")
+
+
+def test_sr_spl_axis_stays_readable():
+    from dbfly.report.plots import percent_axis_top, sr_spl_figure
+
+    assert percent_axis_top([0.0, math.nan, None]) == 100.0  # nothing but zeros: the whole percent range
+    assert percent_axis_top([2.0, 6.0]) == 10.0  # small values: at least 0-10 %
+    assert percent_axis_top([20.0, 34.0]) == 40.0  # 34 * 1.1 = 37.4, up to the next 5
+    assert percent_axis_top([50.0, 177.06]) == 100.0  # a t-interval past 100 % is cut at 100
+
+    zero = {"SR": 0.0, "OSR": 10.0, "NE": 40.0, "SPL": 0.0, "N": 50, "SR_ci": [0.0, 0.0], "OSR_ci": [2.0, 18.0],
+            "SPL_ci": [0.0, 0.0]}
+    jobs = [{"key": k, "seed": 0, "metrics": {"test": dict(zero), "unobject": dict(zero)}} for k in ("full", "wo_vgsd")]
+    fig = sr_spl_figure(aggregate(jobs), "table3_ablation")
+    for ax, name in zip(fig.axes[:2], ("SR", "SPL")):
+        assert ax.get_ylim() == (0.0, 100.0)
+        texts = [t.get_text() for t in ax.texts]
+        assert f"all {name} values are 0 %" in texts
+        assert texts.count("0") == 2 * 2  # each of the 2 runs x 2 splits labelled with its value
+    fig = sr_spl_figure(aggregate(_jobs()), "table2_comparison")
+    sr = fig.axes[0]
+    assert sr.get_ylim() == (0.0, 100.0) and not any("values are 0" in t.get_text() for t in sr.texts)
+    assert "50" in [t.get_text() for t in sr.texts] and "10" in [t.get_text() for t in sr.texts]

@@ -1,6 +1,7 @@
 """Report plots, rendered off-screen with matplotlib's Agg canvas (no pyplot, no display).
 
-- :func:`plot_sr_spl`: grouped bars of SR and SPL per variant and split, interval error bars;
+- :func:`plot_sr_spl`: grouped bars of SR and SPL per variant and split, interval error bars,
+  a 0-100 % axis (or tighter) that stays readable when every value is 0;
 - :func:`plot_trajectories`: top-down flown paths (north up, east right), each segment
   coloured by the action decided at that step;
 - :func:`plot_label_distribution`: action counts before and after sampling.
@@ -41,10 +42,24 @@ def _action_colors(names) -> dict:
 
 
 # ----------------------------------------------------------------------------- SR / SPL bars
-def plot_sr_spl(agg, study: str | None, path) -> Path:
-    """Grouped bars of SR and SPL (one panel each): groups are the study's rows we ran (all
-    keys of ``agg`` when ``study`` is None), bars the splits; error bars are the intervals
-    of :func:`dbfly.report.tables.aggregate` (none where the interval is missing)."""
+def _value_label(m: float) -> str:
+    s = f"{m:.1f}"
+    return "0" if s in ("0.0", "-0.0") else (s[:-2] if s.endswith(".0") else s)
+
+
+def percent_axis_top(values) -> float:
+    """The top of a 0-based percent axis: 100 where every value is 0 or missing (an empty
+    chart then still reads as 0-100 %), else the largest value (interval ends included) plus
+    a tenth for the bar labels, at least 10 and at most 100."""
+    vals = [float(v) for v in values if v is not None and math.isfinite(v)]
+    peak = max(vals, default=0.0)
+    if peak <= 0:
+        return 100.0
+    return float(min(100.0, max(10.0, math.ceil(peak * 1.1 / 5.0) * 5.0)))
+
+
+def sr_spl_figure(agg, study: str | None) -> Figure:
+    """The figure of :func:`plot_sr_spl` (not saved)."""
     if study is not None:
         if study not in STUDIES:
             raise KeyError(f"unknown study {study!r}; known: {list(STUDIES)}")
@@ -60,6 +75,7 @@ def plot_sr_spl(agg, study: str | None, path) -> Path:
     width = 0.8 / max(1, len(splits))
     x = np.arange(len(present))
     for ax, name in zip(axes, ("SR", "SPL")):
+        shown, mvals = [], []
         for j, split in enumerate(splits):
             means, err = [], [[], []]
             for key, _ in present:
@@ -72,23 +88,39 @@ def plot_sr_spl(agg, study: str | None, path) -> Path:
                 ok = math.isfinite(m) and math.isfinite(lo) and math.isfinite(hi)
                 err[0].append(max(0.0, m - lo) if ok else 0.0)
                 err[1].append(max(0.0, hi - m) if ok else 0.0)
+                shown += [m, hi if ok else math.nan]
+                mvals.append(m)
             xs = x + (j - (len(splits) - 1) / 2) * width
             ax.bar(xs, means, width, yerr=np.array(err), capsize=3, label=SPLIT_NAMES.get(split, split))
-            for xi, m in zip(xs, means):
-                if not math.isfinite(m):
-                    ax.text(xi, 0, "n/a", ha="center", va="bottom", fontsize=6, rotation=90)
+            for xi, m in zip(xs, means):  # every bar says its value: a 0 is seen, not guessed
+                ax.text(xi, m if math.isfinite(m) else 0, _value_label(m) if math.isfinite(m) else "n/a", ha="center",
+                        va="bottom", fontsize=6, rotation=90 if not math.isfinite(m) else 0,
+                        bbox={"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7})
         ax.set_xticks(x, [lab for _, lab in present], rotation=30, ha="right", fontsize=8)
         ax.set_ylabel(f"{name} (%)")
         ax.set_title(name)
-        ax.set_ylim(bottom=0)
+        ax.set_ylim(0, percent_axis_top(shown))
         ax.grid(axis="y", alpha=0.3)
+        finite = [v for v in mvals if math.isfinite(v)]
         if not present:
             ax.text(0.5, 0.5, "no data", ha="center", va="center", transform=ax.transAxes)
+        elif finite and max(abs(v) for v in finite) == 0:
+            ax.text(0.5, 0.55, f"all {name} values are 0 %", ha="center", va="center", transform=ax.transAxes,
+                    fontsize=11, color="firebrick")
     if splits:
-        axes[0].legend(fontsize=8)
+        axes[0].legend(fontsize=8, loc="upper right")
     fig.suptitle(f"{study or 'all runs'}: mean over seeds, 95% intervals")
     fig.tight_layout()
-    return _save(fig, path)
+    return fig
+
+
+def plot_sr_spl(agg, study: str | None, path) -> Path:
+    """Grouped bars of SR and SPL (one panel each): groups are the study's rows we ran (all
+    keys of ``agg`` when ``study`` is None), bars the splits, each labelled with its value;
+    error bars are the intervals of :func:`dbfly.report.tables.aggregate` (none where the
+    interval is missing). The percent axis starts at 0 and ends at :func:`percent_axis_top`;
+    a panel whose values are all 0 says so."""
+    return _save(sr_spl_figure(agg, study), path)
 
 
 # ----------------------------------------------------------------------------- trajectories

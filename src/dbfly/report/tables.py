@@ -1,4 +1,4 @@
-"""The paper's Tables 2-4 with our numbers beside the paper's.
+"""The paper's Tables 2-4 as data: our numbers and the paper's, per method, split and metric.
 
 Inputs: the paper's numbers (``resources/paper_results.csv``: table,row,split,SR,OSR,NE,SPL)
 and our jobs, one metrics dict per (variant or policy key, seed) as written by
@@ -8,10 +8,14 @@ that is missing on either side stays NaN and is printed as a dash.
 Intervals of ours: with two or more seeds the 95% t-interval of the mean across seeds; with
 one seed the job's own 95% bootstrap interval over episodes (SR_ci, OSR_ci, SPL_ci; NE has
 none). SR, OSR, SPL are percent, NE metres, as in the paper.
+
+:func:`display_rows` gives the rows a reader sees (ours, then the paper's, per method);
+``dbfly.report.render`` writes them as Markdown and LaTeX, ``dbfly.report.html`` as a page.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
@@ -215,152 +219,84 @@ def study_table(study: str, agg: pd.DataFrame | None, paper: pd.DataFrame | None
     return out
 
 
-# ----------------------------------------------------------------------------- rendering
+# ----------------------------------------------------------------------------- display rows
 def _num(v) -> bool:
     return v is not None and isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v)
 
 
-def _ours_parts(table, label, split, name):
-    """(mean, interval text kind, lo, hi) of one of our cells; kind: 'pm', 'range' or None."""
+@dataclass(frozen=True)
+class Cell:
+    """One shown value: ``mean`` (None: missing) with its interval. ``kind`` "pm": the 95%
+    t-interval across seeds (shown as ± its half-width), "range": one seed's 95% bootstrap
+    interval over episodes (shown as [lo, hi]), None: no interval (NE of one seed; the paper's)."""
+    mean: float | None
+    lo: float | None = None
+    hi: float | None = None
+    kind: str | None = None
+
+
+@dataclass(frozen=True)
+class Row:
+    """One shown row: ours (``source`` "ours", with seeds and episodes per split) or the paper's."""
+    label: str
+    source: str
+    key: str | None
+    cells: dict  # (split, metric) -> Cell
+    seeds: tuple = ()  # distinct seed counts over the splits we ran
+    episodes: tuple = ()  # episodes per seed of each split (None where not run)
+
+
+def has_paper(table: pd.DataFrame) -> bool:
+    return bool(table.loc[:, (slice(None), slice(None), "paper")].notna().any().any())
+
+
+def _ours_cell(table, label, split, name) -> Cell:
     m = table.loc[label, (split, name, "ours")]
+    if not _num(m):
+        return Cell(None)
     lo, hi = table.loc[label, (split, name, "lo")], table.loc[label, (split, name, "hi")]
     n = table.loc[label, (split, "n_seeds", "ours")]
-    if not _num(m):
-        return None, None, None, None
     if _num(lo) and _num(hi):
-        return m, ("pm" if _num(n) and n >= 2 else "range"), lo, hi
-    return m, None, None, None
+        return Cell(float(m), float(lo), float(hi), "pm" if _num(n) and n >= 2 else "range")
+    return Cell(float(m))
 
 
-DASH = "–"
+def display_rows(table: pd.DataFrame) -> list[Row]:
+    """The rows a reader sees, in the paper's order: per method our row (a method we do not run
+    has none), then the paper's row "<paper row> (paper)" (a method the paper lacks has none).
+    Where the study has paper numbers our rows are marked "(ours)"."""
+    paper = has_paper(table)
+    keys = table.attrs.get("keys") or [None] * len(table)
+    prows = table.attrs.get("paper_rows") or list(table.index)
+    out = []
+    for label, key, prow in zip(table.index, keys, prows):
+        if key is not None:
+            seeds = sorted({int(table.loc[label, (s, "n_seeds", "ours")]) for s in SPLITS
+                            if _num(table.loc[label, (s, "n_seeds", "ours")])})
+            eps = tuple(int(x) if _num(x) else None for x in (table.loc[label, (s, "N", "ours")] for s in SPLITS))
+            shown = label if not paper or label.endswith("(ours)") else f"{label} (ours)"
+            out.append(Row(shown, "ours", key, {(s, n): _ours_cell(table, label, s, n) for s in SPLITS for n in METRICS},
+                           tuple(seeds), eps))
+        pcells = {(s, n): Cell(float(v) if _num(v) else None)
+                  for s in SPLITS for n in METRICS for v in [table.loc[label, (s, n, "paper")]]}
+        if any(c.mean is not None for c in pcells.values()):
+            out.append(Row(f"{prow} (paper)", "paper", key, pcells))
+    return out
 
 
-def _fmt_md(table, label, split, name) -> str:
-    m, kind, lo, hi = _ours_parts(table, label, split, name)
-    if m is None:
-        return DASH
-    if kind == "pm":
-        return f"{m:.2f} ± {(hi - lo) / 2:.2f}"
-    if kind == "range":
-        return f"{m:.2f} [{lo:.2f}, {hi:.2f}]"
-    return f"{m:.2f}"
+def seeds_text(row: Row) -> str:
+    return "/".join(str(x) for x in row.seeds) if row.seeds else ("" if row.source == "paper" else "–")
 
 
-def _fmt_paper(v) -> str:
-    return f"{v:.2f}" if _num(v) else DASH
-
-
-def _seeds_episodes(table, label) -> tuple[str, str]:
-    seeds = [table.loc[label, (s, "n_seeds", "ours")] for s in SPLITS]
-    eps = [table.loc[label, (s, "N", "ours")] for s in SPLITS]
-    known = sorted({int(x) for x in seeds if _num(x)})
-    s = DASH if not known else "/".join(str(x) for x in known)
-    e = DASH if not any(_num(x) for x in eps) else "/".join(str(int(x)) if _num(x) else DASH for x in eps)
-    return s, e
-
-
-def legend(study: str) -> str:
-    num, _ = STUDY_TITLES[study]
-    if STUDIES[study][0][2] == "levers":  # a study of ours alone
-        return ("No paper counterpart (the paper's columns are empty). Ours: the procedural benchmark; the mean over seeds "
-                "with \u00b1 the half-width of the 95% t-interval across seeds (two or more seeds) or [lo, hi] the 95% "
-                "bootstrap interval over episodes (one seed). SR, OSR, SPL in %, NE in m; a dash is a value that is missing.")
-    return (f"Paper numbers: the DBFly paper's Tables 2-4 ({num} here; UAV-VLN-FOV in AirSim). "
-            "Ours: this project's procedural benchmark, not comparable to the paper's in absolute terms. "
-            "Ours are the mean over seeds with \u00b1 the half-width of the 95% t-interval across seeds "
-            "(two or more seeds) or [lo, hi] the 95% bootstrap interval over episodes (one seed). "
-            "SR, OSR, SPL in %, NE in m; a dash is a value that is missing.")
-
-
-def _md_escape(s: str) -> str:
-    return str(s).replace("|", "\\|")
-
-
-def to_markdown(table: pd.DataFrame, study: str) -> str:
-    """A plain pipe table: per split and metric our cell, then the paper's; then seeds and episodes."""
-    num, title = STUDY_TITLES[study]
-    arrow = {"up": "↑", "down": "↓"}
-    head = ["Method"]
-    for split in SPLITS:
-        for name in METRICS:
-            head += [f"{SPLIT_NAMES[split]} {name} {arrow[ARROWS[name]]}", f"{SPLIT_NAMES[split]} {name} (paper)"]
-    head += ["Seeds", "Episodes (Test/UO/US)"]
-    lines = [f"### {num}: {title}", "", "| " + " | ".join(head) + " |",
-             "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
-    for label in table.index:
-        cells = [_md_escape(label)]
-        for split in SPLITS:
-            for name in METRICS:
-                cells += [_fmt_md(table, label, split, name), _fmt_paper(table.loc[label, (split, name, "paper")])]
-        cells += list(_seeds_episodes(table, label))
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", legend(study), ""]
-    return "\n".join(lines)
-
-
-_TEX = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
-        "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
-
-
-def latex_escape(s: str) -> str:
-    return "".join(_TEX.get(c, c) for c in str(s))
-
-
-def _fmt_tex(table, label, split, name) -> str:
-    m, kind, lo, hi = _ours_parts(table, label, split, name)
-    if m is None:
-        return "--"
-    if kind == "pm":
-        return f"{m:.2f}{{\\scriptsize$\\pm${(hi - lo) / 2:.2f}}}"
-    if kind == "range":
-        return f"{m:.2f}{{\\scriptsize[{lo:.2f}, {hi:.2f}]}}"
-    return f"{m:.2f}"
-
-
-def to_latex(table: pd.DataFrame, study: str) -> str:
-    """A booktabs table like the paper's: Test / Test UO / Test US, each SR OSR NE SPL with
-    our value and the paper's. Needs \\usepackage{booktabs,multirow}."""
-    num, title = STUDY_TITLES[study]
-    per_split = 2 * len(METRICS)
-    ncols = 1 + len(SPLITS) * per_split
-    arrow = {"up": r"\textuparrow", "down": r"\textdownarrow"}
-    first = "Methods" if study == "table2_comparison" else "Strategies"
-    out = [r"% requires \usepackage{booktabs} and \usepackage{multirow}",
-           r"\begin{table*}", r"\centering", r"\scriptsize", r"\setlength{\tabcolsep}{2pt}",
-           r"\begin{tabular}{l" + "c" * (ncols - 1) + "}", r"  \toprule"]
-    r1 = [rf"\multirow{{3}}{{*}}{{\textbf{{{first}}}}}"] + \
-        [rf"\multicolumn{{{per_split}}}{{c}}{{{SPLIT_NAMES[s]}}}" for s in SPLITS]
-    out.append("  " + " & ".join(r1) + r" \\")
-    out.append("  " + " ".join(rf"\cmidrule(lr){{{2 + i * per_split}-{1 + (i + 1) * per_split}}}"
-                               for i in range(len(SPLITS))))
-    r2 = [""] + [rf"\multicolumn{{2}}{{c}}{{{n} {arrow[ARROWS[n]]}}}" for _ in SPLITS for n in METRICS]
-    out.append("  " + " & ".join(r2) + r" \\")
-    out.append("  " + " ".join(rf"\cmidrule(lr){{{c}-{c + 1}}}" for c in range(2, ncols, 2)))
-    out.append("  " + " & ".join([""] + ["ours", "paper"] * (len(SPLITS) * len(METRICS))) + r" \\")
-    out.append(r"  \midrule")
-    labels = list(table.index)
-    keys = table.attrs.get("keys") or [None] * len(labels)
-    for i, label in enumerate(labels):
-        if i == len(labels) - 1 and i > 0 and keys[i] == "full":
-            out.append(r"  \midrule")  # the paper sets DBFly apart
-        cells = [latex_escape(label)]
-        for split in SPLITS:
-            for name in METRICS:
-                p = table.loc[label, (split, name, "paper")]
-                cells += [_fmt_tex(table, label, split, name), f"{p:.2f}" if _num(p) else "--"]
-        out.append("  " + " & ".join(cells) + r" \\")
-    out += [r"  \bottomrule", r"\end{tabular}",
-            rf"\caption{{{latex_escape(title)} (our runs beside the paper's {num}). {latex_escape(legend(study))}}}",
-            rf"\label{{tab:{study}}}", r"\end{table*}", ""]
-    return "\n".join(out).replace("\u00b1", r"$\pm$")
-
-
-def write_report(study: str, agg: pd.DataFrame | None, paper: pd.DataFrame | None, out_dir: str | Path) -> dict[str, Path]:
-    """Write ``<out_dir>/<study>.md`` and ``<out_dir>/<study>.tex``; returns {"md": path, "tex": path}."""
-    table = study_table(study, agg, paper)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = {"md": out / f"{study}.md", "tex": out / f"{study}.tex"}
-    paths["md"].write_text(to_markdown(table, study), encoding="utf-8")
-    paths["tex"].write_text(to_latex(table, study), encoding="utf-8")
-    return paths
+def episodes_note(rows: list[Row]) -> str:
+    """Episodes per seed of our rows: one sentence when all rows agree, else per row."""
+    ours = [r for r in rows if r.source == "ours" and any(e is not None for e in r.episodes)]
+    if not ours:
+        return ""
+    def per(e):
+        return "/".join("–" if x is None else str(x) for x in e)
+    if len({r.episodes for r in ours}) == 1:
+        e = ours[0].episodes
+        return "Episodes per seed: " + ", ".join(f"{SPLIT_NAMES[s]} {'–' if x is None else x}"
+                                                 for s, x in zip(SPLITS, e)) + "."
+    return "Episodes per seed (Test/UO/US): " + "; ".join(f"{r.label} {per(r.episodes)}" for r in ours) + "."
