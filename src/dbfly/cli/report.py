@@ -32,9 +32,11 @@ def parent_run_dirs(cfg: DictConfig, parent_run: str) -> tuple[list[str], dict[s
 
     uri = ml.tracking_uri(cfg.tracking.uri, cfg.tracking.log_dir)
     df = ml.read_sweep(uri, parent_run)
-    col = next((c for c in df.columns if c.endswith("dbfly.run_dir")), None)
+    # the run directory: a dbfly.run_dir column where the reader gives tags, else the logged param paths.run_dir
+    col = next((c for c in df.columns if c.endswith("dbfly.run_dir")), None) or \
+        ("params.paths.run_dir" if "params.paths.run_dir" in df.columns else None)
     if col is None:
-        sys.exit(f"dbfly-report: runs under {parent_run} carry no dbfly.run_dir tag")
+        sys.exit(f"dbfly-report: runs under {parent_run} carry no run directory (tag dbfly.run_dir, param paths.run_dir)")
     pairs = [(d, rid) for d, rid in zip(df[col].tolist(), df["run_id"].tolist()) if d]
     return [d for d, _ in pairs], {str(Path(d).resolve()): rid for d, rid in pairs}
 
