@@ -32,17 +32,24 @@ def test_serve_a_baseline_answer_and_stop_cleanly(tmp_path):
     assert json.loads((tmp_path / "run" / "serve.json").read_text())["handshake"]["protocol"] == 1
 
 
-@pytest.mark.parametrize("args, words", [
-    (["serve.host=0.0.0.0"], "reachable from other machines: set an API key"),
-    (["+serve.api_key=abcdefghijklmnopqrstuvwxyz"], "never given on the command line"),
-    (["policy=expert"], "cannot be served"),
-])
-def test_refusals(tmp_path, args, words):
+def test_refuses_another_address_without_a_key(tmp_path):
     env = {k: v for k, v in ENV.items() if k != "DBFLY_SERVE_API_KEY"}
-    r = subprocess.run([sys.executable, "-m", "dbfly.cli.serve", "policy=fixed", "serve.port=0", *args,
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.serve", "policy=fixed", "serve.port=0", "serve.host=0.0.0.0",
                         f"hydra.run.dir={tmp_path / 'run'}"], cwd=tmp_path, env=env, capture_output=True, text=True,
                        timeout=60)
-    assert r.returncode != 0 and words in r.stdout + r.stderr, r.stdout + r.stderr
+    assert r.returncode != 0 and "reachable from other machines: set an API key" in r.stdout + r.stderr
+
+
+def test_refuses_a_key_on_the_command_line_and_unservable_policies():
+    from omegaconf import OmegaConf
+
+    from dbfly.cli.serve import build_served, settings_from
+
+    with pytest.raises(SystemExit, match="never given on the command line"):
+        settings_from(OmegaConf.create({"serve": {"api_key": "a" * 20, "api_key_env": "X", "api_key_file": None}}))
+    for name in ("expert", "remote", "openai"):
+        with pytest.raises(SystemExit, match="cannot be served"):
+            build_served(OmegaConf.create({"policy": {"name": name}}))
 
 
 def test_eval_policy_remote_against_dbfly_serve(tiny_bench, tmp_path):

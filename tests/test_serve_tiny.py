@@ -160,11 +160,12 @@ def test_cli_remote_evaluation_equals_local_vlm(tiny_cache, tiny_bench, tmp_path
     cache = tiny_cache[0]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     common = [f"paths.cache_dir={cache}", "model.pretrain.enabled=false", "threads=1"]
-    proc, url, _ = start_serve([*common, f"hydra.run.dir={tmp_path / 'serve'}"], tmp_path, env)
+    proc, url, log = start_serve([*common, f"hydra.run.dir={tmp_path / 'serve'}"], tmp_path, env)
     try:
         seen = set()
         deadline = time.time() + 120
         while time.time() < deadline and "ready" not in seen:
+            assert proc.poll() is None, log.read_text()[-3000:]
             seen.add(json.loads(urllib.request.urlopen(url.replace("ws", "http") + "/healthz").read())["status"])
             time.sleep(0.05)
         assert seen == {"loading", "ready"}  # /healthz answered while the model loaded
@@ -213,8 +214,9 @@ def test_cli_eval_policy_openai_against_the_test_server(tiny_cache, tiny_bench, 
                            cwd=tmp_path, env=env)
     try:
         deadline = time.time() + 120
-        while time.time() < deadline and "test server at" not in log.read_text():
+        while time.time() < deadline and srv.poll() is None and "test server at" not in log.read_text():
             time.sleep(0.1)
+        assert "test server at" in log.read_text(), log.read_text()[-3000:]
         url = log.read_text().split("test server at ")[1].split()[0]
         r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "policy=openai", f"policy.base_url={url}",
                             "policy.model=tiny", f"data.root={tiny_bench}", "data.split=test", "eval.max_steps=2",
