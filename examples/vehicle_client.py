@@ -24,7 +24,8 @@ from dbfly.deliberation.corridor import corridor_state_online
 from dbfly.deliberation.presets import get_thresholds
 from dbfly.geometry import body_to_world, quat_to_yaw, yaw_to_quat
 from dbfly.model.loading import resize_views
-from dbfly.policy.decision import CORRIDOR_STATES, Decision
+from dbfly.decision import Decision
+from dbfly.vocab import CORRIDOR_STATES
 from dbfly.policy.remote import PolicyClient, RemoteError, RemoteTimeout, RemoteUnavailable, api_key_from
 from dbfly.policy.wire import encode_item
 

@@ -21,7 +21,7 @@ from dbfly.model.constrained import (
     jump_forward_text,
     token_stats,
 )
-from dbfly.policy.decision import ACTIONS, DIAGNOSES, DIRECTIONS
+from dbfly.vocab import ACTIONS, DIAGNOSES, DIRECTIONS
 from dbfly.prompting import parse_answer, serialize_answer
 from dbfly.variants import VARIANTS
 

@@ -7,7 +7,7 @@ import pytest
 from dbfly.deliberation import RELEASE, PAPER, label_episode
 from dbfly.deliberation.corridor import corridor_position, corridor_state, in_corridor_interval
 from dbfly.deliberation.decision_chain import target_direction
-from dbfly.deliberation.vocab import CORRIDOR_STATES, DIRECTION_CODE, DIRECTIONS
+from dbfly.vocab import CORRIDOR_STATES, DIRECTIONS, DIRECTION_CODE
 from helpers import episode_from_waypoints, increments, line
 
 FAR = (100.0, 0.0, 20.0)  # far ahead, below: never near, never in the down cone at t=0

@@ -14,7 +14,7 @@ from dbfly.evaluation.records import RecordWriter, records_path
 from dbfly.evaluation.rollout import EvalSettings, RolloutEngine
 from dbfly.evaluation.runner import metrics_from_run
 from dbfly.geometry import yaw_to_quat
-from dbfly.policy.decision import Decision
+from dbfly.decision import Decision
 from dbfly.sim.base import Flight
 
 START = np.array([0.0, 0.0, -20.0])  # yaw 0: body axes = world axes (x north, y east, z down)

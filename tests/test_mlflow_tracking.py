@@ -286,7 +286,7 @@ def test_standalone_job_lands_in_configured_experiment(tmp_path, monkeypatch):
     from dbfly.tracking import jobs
 
     monkeypatch.delenv(jobs.PARENT_ENV, raising=False)
-    monkeypatch.setattr(jobs, "_sweep_dir", lambda: None)
+    monkeypatch.setattr(jobs, "sweep_dir", lambda: None)
     logs = tmp_path / "logs"
     MlflowClient(ml.tracking_uri(None, logs)).create_experiment("other")  # ids are not 0 / 1 by luck
     d, _ = make_job_dir(tmp_path, "job", {"test": [True, False]})
@@ -305,7 +305,7 @@ def test_sweep_jobs_land_in_configured_experiment(tmp_path, monkeypatch):
     logs, sweep = tmp_path / "logs", tmp_path / "sweep"
     cb = jobs.SweepCallback()
     cb.on_multirun_start(_job_cfg(logs, "demo", None, study="demo", sweep_dir=sweep))
-    monkeypatch.setattr(jobs, "_sweep_dir", lambda: sweep)  # what HydraConfig says inside a multirun job
+    monkeypatch.setattr(jobs, "sweep_dir", lambda: sweep)  # what HydraConfig says inside a multirun job
     kids = []
     for k in range(2):
         d, _ = make_job_dir(tmp_path / "jobs", f"j{k}", {"test": [True]})

@@ -21,7 +21,8 @@ from dbfly.model.pretrain_data import (NOT_VISIBLE, PRETRAIN_SEED_BASE, ViewFact
                                        object_facts, view_location, vocabulary, world_seed)
 from dbfly.sim.benchmark import WORLD_EXTENT, scene_specs
 from dbfly.sim.render import render_views
-from dbfly.sim.world import STYLES, add_object, empty_world, make_world
+from dbfly.sim.layout import make_world
+from dbfly.sim.world import STYLES, add_object, empty_world
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 TINY_PRE = {"worlds": 2, "poses_per_world": 5, "questions_per_view": 2, "heldout_worlds": 1, "heldout_questions": 6,

@@ -12,13 +12,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbfly.policy.decision import (
-    ACTIONS,
-    CORRIDOR_STATES,
-    DIAGNOSES,
-    DIRECTIONS,
-    Decision,
-)
+from dbfly.decision import Decision
+from dbfly.vocab import ACTIONS, CORRIDOR_STATES, DIAGNOSES, DIRECTIONS
 from dbfly.prompting import (
     SYSTEM_PROMPT,
     answer_json_schema,
@@ -390,7 +385,7 @@ def test_decision_fallback_and_records():
     assert d.reason == "no_json" and d.fallbacks == ("no_json",)
     np.testing.assert_array_equal(d.waypoints_body, np.zeros((5, 3)))
     assert d.waypoints_body.dtype == np.float64
-    assert Decision.fallback("x", "bad_json", variant="wo_vgsd").stop is None
+    assert Decision.fallback("x", "bad_json", variant=get_variant("wo_vgsd")).stop is None
     d = parse_answer(_answer("[[1.25,0,0]]"), "full")
     back = Decision.from_dict(json.loads(json.dumps(d.to_dict())))
     assert back == d

@@ -9,7 +9,7 @@ from dbfly.deliberation import get_thresholds
 from dbfly.evaluation.records import RecordWriter
 from dbfly.evaluation.rollout import EvalSettings, RolloutEngine, distance_not_decreasing, no_new_best
 from dbfly.geometry import yaw_to_quat
-from dbfly.policy.decision import Decision
+from dbfly.decision import Decision
 from dbfly.sim.base import Flight
 
 START = np.array([0.0, 0.0, -30.0])
@@ -140,7 +140,7 @@ def corridor_states(cfg_overrides, tmp_path):
     from hydra import compose, initialize_config_dir
 
     from dbfly.cli.common import CONFIG_DIR
-    from dbfly.cli.eval import label_thresholds
+    from dbfly.evaluation.from_config import label_thresholds
 
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose("eval_app", overrides=list(cfg_overrides))
@@ -162,7 +162,7 @@ def test_label_thresholds_of_a_config():
     from hydra import compose, initialize_config_dir
 
     from dbfly.cli.common import CONFIG_DIR
-    from dbfly.cli.eval import label_thresholds
+    from dbfly.evaluation.from_config import label_thresholds
 
     with initialize_config_dir(config_dir=CONFIG_DIR, version_base="1.3"):
         cfg = compose("eval_app", overrides=["deliberation=release", "+deliberation.overrides.eps_m=0.4"])

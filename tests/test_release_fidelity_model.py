@@ -31,7 +31,7 @@ def test_dbfly_release_resolves_to_the_released_evaluation(sim):
     if sim == "procedural":
         assert cfg.sim.image_size == 1024  # rendered at the released cameras' 1024x1024
     # the label thresholds of the run are the release preset's (15/45 deg, closed intervals)
-    from dbfly.cli.eval import label_thresholds
+    from dbfly.evaluation.from_config import label_thresholds
     from dbfly.deliberation import RELEASE
 
     assert label_thresholds(cfg) == RELEASE

@@ -12,7 +12,7 @@ from dbfly.evaluation.rollout import EvalSettings, RolloutEngine, shard
 from dbfly.evaluation.runner import evaluate, metrics_from_run
 from dbfly.geometry import path_length
 from dbfly.policy.baselines import ExpertPolicy, FixedPolicy, RandomPolicy
-from dbfly.policy.decision import Decision
+from dbfly.decision import Decision
 from dbfly.sim.procedural import ProceduralSimulator
 
 

@@ -171,13 +171,15 @@ def test_failed_recording_is_counted_never_ends_the_run_and_is_reported_after_re
 
     monkeypatch.setattr(rl, "record_episode", flaky)
     s = EvalSettings(rerun="all")
-    m = evaluate(RandomPolicy(seed=0), sim, tiny_bench, ["test"], tmp_path, s, progress=False, n_boot=10)
+    m = evaluate(RandomPolicy(seed=0), sim, tiny_bench, ["test"], tmp_path, s, progress=False, n_boot=10,
+                 write_recording=rl.record_episode)
     assert m["test"]["N"] == 6  # the run went on
     assert [x.split(":")[0] for x in m["test"]["recordings_failed"]] == [f"test/{bad}"]
     assert m["test"]["recordings_missing"] == [f"test/{bad}"]
     assert len(list((tmp_path / "recordings" / "test").glob("*.rrd"))) == 5
     monkeypatch.setattr(rl, "record_episode", real)
-    again = evaluate(RandomPolicy(seed=0), sim, tiny_bench, ["test"], tmp_path, s, progress=False, n_boot=10)
+    again = evaluate(RandomPolicy(seed=0), sim, tiny_bench, ["test"], tmp_path, s, progress=False, n_boot=10,
+                     write_recording=rl.record_episode)
     assert again["test"]["recordings_failed"] == [] and again["test"]["recordings_missing"] == [f"test/{bad}"]
 
 

@@ -2,7 +2,7 @@
 import numpy as np
 
 from dbfly.data.sampling import no_sampling, rebalance
-from dbfly.deliberation.vocab import ACTION_CODE as A
+from dbfly.vocab import ACTION_CODE as A
 
 
 def make_actions():

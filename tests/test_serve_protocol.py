@@ -12,7 +12,7 @@ import pytest
 from serve_helpers import MAX, act_msg, ask, item, png_header_only, raw_ws, running_server, view
 
 from dbfly.policy.baselines import FixedPolicy
-from dbfly.policy.decision import Decision
+from dbfly.decision import Decision
 from dbfly.policy.remote import PolicyClient, RemoteError, RemoteHandshakeError, RemotePolicy
 from dbfly.policy.wire import Limits, WireError, decode_image, encode_image, pack, unpack
 from dbfly.serve.auth import ServeConfigError, check_bind, key_matches, load_api_key

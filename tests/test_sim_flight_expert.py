@@ -5,8 +5,8 @@ import pytest
 from dbfly.geometry import quat_to_yaw, world_to_body
 from dbfly.sim.expert import ExpertPlanningError, plan_expert
 from dbfly.sim.flight import fly_waypoints, segment_yaws
-from dbfly.sim.world import (COLOURS, KIND_OBSTACLE, STYLES, add_boxes, add_object, empty_world, make_world,
-                             sample_object_position)
+from dbfly.sim.layout import make_world
+from dbfly.sim.world import COLOURS, KIND_OBSTACLE, STYLES, add_boxes, add_object, empty_world, sample_object_position
 
 
 def test_straight_five_metres_at_one_metre_per_second():

@@ -7,7 +7,8 @@ import pytest
 from dbfly.data.episode import Pose
 from dbfly.geometry import yaw_to_quat
 from dbfly.sim.render import GROUND_ID, SKY_ID, observe, project_points, render, render_views
-from dbfly.sim.world import KIND_OBSTACLE, World, add_boxes, add_object, make_world, sample_object_position
+from dbfly.sim.layout import make_world
+from dbfly.sim.world import KIND_OBSTACLE, World, add_boxes, add_object, sample_object_position
 
 S = 128
 C = S // 2  # pixels C-1 and C straddle the optical axis

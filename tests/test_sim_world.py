@@ -4,8 +4,9 @@ import json
 import numpy as np
 import pytest
 
+from dbfly.sim.layout import make_world
 from dbfly.sim.world import (COLOURS, KIND_OBJECT, KIND_OBSTACLE, MATERIALS, OBJECT_CATEGORIES, STYLES, add_boxes,
-                             add_object, add_region, empty_world, make_world, sample_object_position)
+                             add_object, add_region, empty_world, sample_object_position)
 
 
 def test_vocabulary_sizes():

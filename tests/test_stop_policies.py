@@ -4,7 +4,7 @@ import pytest
 
 from dbfly.data.episode import Observation, Pose
 from dbfly.policy.base import StepInput
-from dbfly.policy.decision import Decision
+from dbfly.decision import Decision
 from dbfly.policy.stopping import DetectorStop, ThresholdStop, WithStop
 
 

@@ -1,4 +1,4 @@
-"""The Decision a policy returns for one step, and the label vocabularies of the paper.
+"""The Decision a policy returns for one step (DESIGN.md core types); the words are dbfly.vocab's.
 
 A Decision is what every policy (baselines, the VLM policy) hands to the closed loop:
 the deliberation fields of the variant, five body-frame waypoints, the raw text it came
@@ -24,45 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dbfly.variants import get_variant
-
-# Vocabularies, in the paper's order (appendix A.3 prompt boxes). DIRECTIONS equals
-# dbfly.data.episode.DIRECTIONS; it is repeated here so that policy does not import data.
-DIRECTIONS: tuple[str, ...] = ("front_left", "front", "front_right", "down")
-CORRIDOR_STATES: tuple[str, ...] = (
-    "corridor_centered",
-    "corridor_left_deviation",
-    "corridor_right_deviation",
-    "corridor_down_approach",
-)
-DIAGNOSES: tuple[str, ...] = (
-    "forward_progress",
-    "lateral_realign_left",
-    "lateral_realign_right",
-    "vertical_realign",
-    "approach_and_contract",
-    "terminal_converging",
-    "fine_realign",
-)
-ACTIONS: tuple[str, ...] = (
-    "forward",
-    "forward_left",
-    "forward_right",
-    "forward_down",
-    "descend",
-    "align_left_down",
-    "align_right_down",
-    "hover",
-)
-STOP_VALUES: tuple[str, ...] = ("yes", "no")
-N_WAYPOINTS = 5
-
-# allowed values of each enum field of the answer (stop handled separately: bool)
-FIELD_VALUES: dict[str, tuple[str, ...]] = {
-    "target_direction": DIRECTIONS,
-    "diagnosis": DIAGNOSES,
-    "action": ACTIONS,
-}
+from dbfly.vocab import FIELD_VALUES, N_WAYPOINTS, STOP_VALUES
 
 
 def stop_to_str(stop: "bool | str | None") -> "str | None":
@@ -117,13 +79,10 @@ class Decision:
                  n_waypoints: int = N_WAYPOINTS) -> "Decision":
         """The released fallback: stop "no" and all-zero waypoints (hover in place).
 
-        Enum fields are None. With a `variant` (Variant or name) lacking the stop field,
-        stop is None instead of False.
+        Enum fields are None. With a `variant` (a Variant) lacking the stop field, stop is
+        None instead of False.
         """
-        stop: bool | None = False
-        if variant is not None:
-            if not get_variant(variant).has("stop"):
-                stop = None
+        stop = None if variant is not None and not variant.has("stop") else False
         return cls(
             waypoints_body=np.zeros((n_waypoints, 3)),
             stop=stop,

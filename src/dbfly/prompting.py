@@ -35,17 +35,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from dbfly.policy.decision import (
-    ACTIONS,
-    CORRIDOR_STATES,
-    DIAGNOSES,
-    DIRECTIONS,
-    FIELD_VALUES,
-    N_WAYPOINTS,
-    STOP_VALUES,
-    Decision,
-    stop_to_str,
-)
+from dbfly.decision import Decision, stop_to_str
+from dbfly.vocab import ACTIONS, CORRIDOR_STATES, DIAGNOSES, DIRECTIONS, FIELD_VALUES, N_WAYPOINTS, STOP_VALUES
 from dbfly.variants import Variant, get_variant
 
 __all__ = [

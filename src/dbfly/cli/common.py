@@ -47,6 +47,14 @@ def write_json(path: Path, obj: Any) -> Path:
     return path
 
 
+def install_renderer(cfg) -> None:
+    """Procedural episodes carry scene.json: the reader renders their views lazily at the
+    configured size (render_size: the same size the simulator renders in closed loop)."""
+    from ..sim.scene_io import install_renderer as install
+
+    install(int(cfg.get("render_size") or cfg.data.image_size or 128))
+
+
 def sampling_seed(cfg) -> int:
     """The data's seed (data.sampling_seed; 42, the paper's): rebalancing, validation slice and
     caps stay the same across training seeds."""

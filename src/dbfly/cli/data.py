@@ -12,15 +12,10 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from .common import log, run_dir, run_hydra, sampling_seed, split_command, write_json
+from ..vocab import SPLITS, resolve_splits
+from .common import install_renderer, log, run_dir, run_hydra, sampling_seed, split_command, write_json
 
 COMMANDS = ("generate", "stats", "preview", "export")
-ALL_SPLITS = ("train", "test", "unobject", "unscene")
-EVAL_SPLITS = ("test", "unobject", "unscene")  # data.split=all, as in dbfly-eval (conf/data)
-
-
-def _split_list(s, all_means: tuple[str, ...]) -> list[str]:
-    return list(all_means) if s == "all" else [x.strip() for x in str(s).split(",") if x.strip()]
 
 
 def _on_command_line(key: str) -> bool:
@@ -34,31 +29,22 @@ def _stats_splits(cfg: DictConfig) -> list[str]:
 
     data.split always has a value (train), so only an explicit one can mean "these splits"."""
     if _on_command_line("data.split"):
-        return _split_list(cfg.data.split, EVAL_SPLITS)
+        return resolve_splits(cfg.data.split)
     want = cfg.stats.splits
     if want == "present":
-        return [s for s in ALL_SPLITS if (Path(cfg.data.root) / s).is_dir()]
-    return _split_list(want, ALL_SPLITS)
+        return [s for s in SPLITS if (Path(cfg.data.root) / s).is_dir()]
+    return resolve_splits(want)
 
 
 def _load(cfg: DictConfig, split: str):
     from ..data.uav_vln_fov import load_episodes
 
-    _install_renderer(cfg)
+    install_renderer(cfg)
     eps = load_episodes(cfg.data.root, split, skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir,
                         max_target_match_m=cfg.data.max_target_match_m)
     if eps.report.total_skipped or eps.report.warnings:
         log.warning("%s: %s", split, eps.report.summary())
     return eps
-
-
-def _install_renderer(cfg: DictConfig) -> None:
-    """Procedural episodes carry scene.json: render their views lazily at the configured size
-    (the same size the simulator renders in closed loop)."""
-    from ..data.uav_vln_fov import set_scene_renderer
-    from ..sim.scene_io import scene_renderer
-
-    set_scene_renderer(scene_renderer(int(cfg.get("render_size") or cfg.data.image_size or 128)))
 
 
 def cmd_generate(cfg: DictConfig) -> dict:

@@ -52,7 +52,7 @@ def model_info(cfg: DictConfig) -> "dict | None":
 def build_served(cfg: DictConfig):
     from ..serve.served import ServedPolicy
     from ..variants import variant_from_config
-    from .eval import build_policy
+    from ..policy.factory import build_policy
 
     if cfg.policy.name in NOT_SERVABLE:
         raise SystemExit(f"dbfly-serve: policy={cfg.policy.name} cannot be served: {NOT_SERVABLE[cfg.policy.name]}")

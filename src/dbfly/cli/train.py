@@ -13,7 +13,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from .common import log, run_dir, run_hydra, sampling_seed, write_json
+from ..vocab import resolve_splits
+from .common import install_renderer, log, run_dir, run_hydra, sampling_seed, write_json
 
 
 def export_weights(module, processor, out: Path, finetune: str) -> Path:
@@ -95,22 +96,19 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
     return module, processor, dm, summary
 
 
-def job_policy(cfg: DictConfig, out: Path, summary: dict, logger=None):
-    """The job's policy: a baseline (no training), the base VLM (zero-shot), or a trained variant."""
+def train_step(cfg: DictConfig, out: Path, summary: dict, logger=None):
+    """The job's policy: a baseline (no training), the base VLM (zero-shot), or a trained variant
+    (+ DAgger rounds), its weights exported; what it did goes into `summary`."""
     from ..model.dagger import dagger_settings
-    from ..model.factory import vlm_policy
+    from ..policy.factory import build_policy, vlm_policy
     from ..variants import variant_from_config
-    from .eval import build_policy
 
     dagger = dagger_settings(cfg.train)  # checked before any training
     if dagger.rounds and (cfg.policy.name != "vlm" or not cfg.train.enabled):
         raise SystemExit("dbfly-train: train.dagger_rounds needs a trained VLM policy (policy=vlm, train.enabled=true)")
-    if cfg.policy.name != "vlm":
-        summary["trained"] = False
+    if cfg.policy.name != "vlm" or not cfg.train.enabled:
+        summary["trained"] = False  # a baseline, or zero-shot: the base model (+ policy.adapter if given)
         return build_policy(cfg)
-    if not cfg.train.enabled:
-        summary["trained"] = False  # zero-shot: the base model (+ policy.adapter if given)
-        return vlm_policy(cfg)
     module, processor, dm, s = train_variant(cfg, out, logger)
     # the policy that evaluation flies; DAgger flies it too, and it sees the later rounds' weights
     policy = vlm_policy(cfg, module.model, processor, variant_from_config(cfg.variant))
@@ -120,8 +118,30 @@ def job_policy(cfg: DictConfig, out: Path, summary: dict, logger=None):
         s["dagger"] = run_dagger(cfg, out, policy, module, dm, dagger, logger)
     s["weights"] = str(export_weights(module, processor, out, cfg.model.finetune))
     summary.update(s, trained=True)
-    write_json(out / "train_summary.json", summary)
     return policy
+
+
+def evaluate_step(cfg: DictConfig, policy, out: Path, summary: dict) -> dict:
+    """Closed loop on train.eval_splits (records, metrics, recordings in the run directory)."""
+    from ..evaluation.from_config import evaluate_from_config
+    from ..tracking.rerun_log import record_episode
+
+    metrics = evaluate_from_config(cfg, policy, out, resolve_splits(cfg.train.eval_splits), weights=summary.get("weights"),
+                                   write_recording=record_episode)
+    summary["metrics"] = {k: {m: v.get(m) for m in ("SR", "OSR", "NE", "SPL")} for k, v in metrics.items()}
+    summary["policy_stats"] = dict(getattr(policy, "stats", {}))
+    return metrics
+
+
+def validate_step(cfg: DictConfig, policy, out: Path, summary: dict) -> None:
+    """Closed-loop SR and SPL on the held-out validation episodes of train (the search objective)."""
+    from ..evaluation.from_config import evaluate_from_config
+    from ..tracking.rerun_log import record_episode
+
+    val = evaluate_from_config(cfg, policy, out / "val_closed_loop", ["train"], fingerprint=False, progress=False,
+                               n_boot=200, only_ids={"train": set(summary["data"]["val_episodes"])},
+                               write_recording=record_episode)
+    summary["val_SR"], summary["val_SPL"] = val["train"]["SR"], val["train"]["SPL"]
 
 
 def check_ddp_launch(cfg: DictConfig) -> None:
@@ -129,59 +149,50 @@ def check_ddp_launch(cfg: DictConfig) -> None:
     Hydra multirun that re-runs the whole sweep per rank. Refuse that combination."""
     import os
 
-    from ..tracking.jobs import _sweep_dir
+    from ..tracking.jobs import sweep_dir
 
     strategy = cfg.trainer.get("strategy")
     name = strategy if isinstance(strategy, str) else (strategy or {}).get("_target_", "")
     launched = any(k in os.environ for k in ("SLURM_NTASKS", "LOCAL_RANK", "TORCHELASTIC_RUN_ID"))
-    if _sweep_dir() is not None and name and "spawn" not in str(name) and ("ddp" in str(name) or "FSDP" in str(name)) \
+    if sweep_dir() is not None and name and "spawn" not in str(name) and ("ddp" in str(name) or "FSDP" in str(name)) \
             and not launched:
         raise SystemExit("dbfly-train: a multirun with trainer.strategy=ddp/fsdp would re-run the sweep in every rank; "
                          "launch on SLURM (hydra/launcher=slurm_gpu, one task per GPU) or with torchrun, "
                          "or use trainer.strategy=ddp_spawn locally")
 
 
+def check_train_config(cfg: DictConfig) -> None:
+    """What would fail after training is refused before it: the launch, the held-out slice, eval.*."""
+    from ..evaluation.from_config import build_settings
+
+    check_ddp_launch(cfg)
+    if cfg.train.get("val_closed_loop") and not float(cfg.train.val_fraction) > 0:
+        raise SystemExit("dbfly-train: train.val_closed_loop flies the held-out validation episodes; "
+                         "train.val_fraction=0 holds none out (train=paper trains on all): set train.val_fraction > 0")
+    build_settings(cfg)  # an invalid eval.* setting is refused by key
+
+
 def cmd_train(cfg: DictConfig) -> dict:
-    from ..evaluation.runner import evaluate, print_table, resolve_splits
+    """Train (or take the baseline), evaluate on the test splits, validate on the held-out episodes;
+    train_summary.json once at the end."""
+    from ..evaluation.runner import print_table
     from ..tracking.jobs import JobTracker
-    from .data import _install_renderer
-    from .eval import build_settings, label_thresholds, model_identity, run_fingerprint, sim_factory
 
     out = run_dir()
     if cfg.get("threads"):
         import torch
 
         torch.set_num_threads(int(cfg.threads))
-    check_ddp_launch(cfg)
-    if cfg.train.get("val_closed_loop") and not float(cfg.train.val_fraction) > 0:
-        raise SystemExit("dbfly-train: train.val_closed_loop flies the held-out validation episodes; "
-                         "train.val_fraction=0 holds none out (train=paper trains on all): set train.val_fraction > 0")
-    settings = build_settings(cfg)  # an invalid eval.* setting is refused before any training
-    _install_renderer(cfg)  # procedural episodes render their views from scene.json
+    check_train_config(cfg)
+    install_renderer(cfg)  # procedural episodes render their views from scene.json
     tracker = JobTracker.from_config(cfg, out)
     summary: dict = {"job": cfg.get("job_name") or cfg.variant.name, "seed": int(cfg.seed)}
     write_json(out / "config.json", OmegaConf.to_container(cfg, resolve=True))
     try:
-        policy = job_policy(cfg, out, summary, tracker.lightning_logger())
-        metrics = None
-        if cfg.train.eval_after:
-            t = cfg.train
-            splits = resolve_splits(t.eval_splits)
-            fp = run_fingerprint(cfg, splits, model_identity(cfg, summary.get("weights")))
-            metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, splits, out, settings,
-                               thresholds=label_thresholds(cfg), skip_invalid=cfg.data.skip_invalid,
-                               meta_dir=cfg.data.meta_dir, progress=bool(cfg.eval.progress), protocol=cfg.eval.protocol,
-                               n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed), fingerprint=fp,
-                               resume=str(cfg.eval.resume), max_target_match_m=cfg.data.max_target_match_m)
-            summary["metrics"] = {k: {m: v.get(m) for m in ("SR", "OSR", "NE", "SPL")} for k, v in metrics.items()}
-            summary["policy_stats"] = dict(getattr(policy, "stats", {}))
+        policy = train_step(cfg, out, summary, tracker.lightning_logger())
+        metrics = evaluate_step(cfg, policy, out, summary) if cfg.train.eval_after else None
         if cfg.train.get("val_closed_loop") and summary.get("data", {}).get("val_episodes"):
-            # closed-loop SR on the held-out validation episodes of train: the search objective
-            val = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], out / "val_closed_loop", settings,
-                           thresholds=label_thresholds(cfg), progress=False, protocol=cfg.eval.protocol,
-                           n_boot=200, seed=int(cfg.seed), only_ids={"train": set(summary["data"]["val_episodes"])},
-                           max_target_match_m=cfg.data.max_target_match_m)
-            summary["val_SR"], summary["val_SPL"] = val["train"]["SR"], val["train"]["SPL"]
+            validate_step(cfg, policy, out, summary)
         write_json(out / "train_summary.json", summary)
         tracker.finish(ok=True)
     except BaseException:

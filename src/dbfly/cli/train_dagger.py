@@ -24,15 +24,13 @@ from .common import log, write_json
 
 def fly_round(cfg: DictConfig, policy, ids: list[str], rdir: Path) -> tuple[dict, list[dict]]:
     """Closed loop on the round's train episodes, as evaluation flies (one shard: every episode)."""
+    from ..evaluation.from_config import build_settings, evaluate_from_config
     from ..evaluation.metrics import load_records
-    from ..evaluation.runner import evaluate
-    from .eval import build_settings, label_thresholds, sim_factory
+    from ..tracking.rerun_log import record_episode
 
     settings = dataclasses.replace(build_settings(cfg), num_shards=1, shard_index=0)
-    metrics = evaluate(policy, sim_factory(cfg), cfg.data.root, ["train"], rdir, settings,
-                       thresholds=label_thresholds(cfg), skip_invalid=cfg.data.skip_invalid, meta_dir=cfg.data.meta_dir,
-                       progress=False, protocol=cfg.eval.protocol, n_boot=200, seed=int(cfg.seed),
-                       only_ids={"train": set(ids)}, max_target_match_m=cfg.data.max_target_match_m)
+    metrics = evaluate_from_config(cfg, policy, rdir, ["train"], settings=settings, fingerprint=False, progress=False,
+                                   n_boot=200, only_ids={"train": set(ids)}, write_recording=record_episode)
     return metrics["train"], list(load_records(rdir)["train"])
 
 

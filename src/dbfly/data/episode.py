@@ -6,11 +6,7 @@ from typing import Any
 
 import numpy as np
 
-DIRECTIONS = ("front_left", "front", "front_right", "down")
-SPLITS = ("train", "test", "unobject", "unscene")
-EVAL_SPLITS = ("test", "unobject", "unscene")
-# paper's names for the evaluation splits
-SPLIT_NAMES = {"test": "Test", "unobject": "Test UO", "unscene": "Test US"}
+from ..vocab import DIRECTIONS, EVAL_SPLITS, SPLIT_NAMES, SPLITS  # noqa: F401 (the data package's names)
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ def samples_at(labels: Labels, rows, episodes: Sequence, variant: Variant, decim
 
 def label_counts(labels: Labels, mask: np.ndarray | None = None) -> dict[str, dict[str, int]]:
     """Class counts of every label column (None counted as 'none')."""
-    from ..deliberation import vocab
+    from .. import vocab
 
     idx = np.arange(len(labels)) if mask is None else np.flatnonzero(mask)
     out = {}

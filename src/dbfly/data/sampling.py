@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..deliberation.vocab import A_FWD, ACTIONS
+from dbfly.vocab import ACTIONS, A_FWD
 
 
 @dataclass

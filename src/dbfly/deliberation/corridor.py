@@ -5,7 +5,7 @@ import numpy as np
 
 from .presets import Thresholds
 from .ties import ge, gt, le, lt
-from .vocab import C_CENTERED, C_DOWN, C_LEFT, C_RIGHT, D_DOWN, D_F, D_FL, D_FR
+from ..vocab import C_CENTERED, C_DOWN, C_LEFT, C_RIGHT, D_DOWN, D_F, D_FL, D_FR
 
 
 def corridor_position(p_tilde: np.ndarray, th: Thresholds) -> tuple[np.ndarray, np.ndarray]:
@@ -52,7 +52,7 @@ def corridor_state_online(position: np.ndarray, start_position: np.ndarray, star
                           prior: "str | np.ndarray", th: Thresholds) -> np.ndarray:
     """C_t in closed loop, from odometry only (never from the target)."""
     from ..geometry import world_to_body
-    from .vocab import DIRECTION_CODE
+    from ..vocab import DIRECTION_CODE
 
     if isinstance(prior, str):
         prior = np.asarray(DIRECTION_CODE[prior])

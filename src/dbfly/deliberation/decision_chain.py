@@ -6,7 +6,7 @@ import numpy as np
 
 from .presets import Thresholds
 from .ties import ge, gt, le, lt
-from .vocab import (
+from ..vocab import (
     A_ALIGN_L, A_ALIGN_R, A_DESCEND, A_FWD, A_FWD_DOWN, A_FWD_L, A_FWD_R, A_HOVER,
     C_LEFT, C_RIGHT, D_DOWN, D_F, D_FL, D_FR, NONE,
     X_CORRIDOR, X_NONE, X_UNASSIGNED,

@@ -7,7 +7,7 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from ..variants import Variant, get_variant
-from . import vocab
+from .. import vocab
 from .corridor import corridor_state
 from .decision_chain import maneuver_decision, motion_features, spatial_diagnosis, target_direction
 from .presets import Thresholds, get_thresholds

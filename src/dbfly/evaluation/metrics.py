@@ -17,10 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-# Same values as dbfly.data.episode (not imported: that package pulls in the dataset reader).
-EVAL_SPLITS = ("test", "unobject", "unscene")
-SPLIT_NAMES = {"test": "Test", "unobject": "Test UO", "unscene": "Test US", "train": "Train", "overall": "Overall"}
-END_REASONS = ("stop", "collision", "no_progress", "step_limit", "sim_error")
+from ..vocab import END_REASONS, EVAL_SPLITS, SPLIT_NAMES
+
 PROTOCOLS = {"dbfly": "oracle_success", "dense": "oracle_success_dense"}
 SUCCESS_RADIUS = 10.0
 NE_CAP = 500.0

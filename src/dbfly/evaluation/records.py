@@ -7,6 +7,30 @@ from pathlib import Path
 
 import numpy as np
 
+RECORD_POLICIES = ("all", "failures", "none", "first:N")  # eval.rerun: which episodes get a recording
+
+
+def should_record(policy: str, index: int, success: bool) -> bool:
+    """Whether episode number `index` (0-based, in evaluation order) gets a recording.
+
+    policy: "all", "failures" (episodes that did not succeed), "none", or "first:N" (the
+    first N episodes, N >= 0). Anything else raises ValueError naming it."""
+    p = str(policy).strip().lower() if policy is not None else ""
+    if p == "all":
+        return True
+    if p == "none":
+        return False
+    if p == "failures":
+        return not bool(success)
+    if p.startswith("first:"):
+        try:
+            n = int(p[len("first:"):])
+        except ValueError:
+            n = -1
+        if n >= 0:
+            return int(index) < n
+    raise ValueError(f"unknown rerun record policy {policy!r}; expected one of {RECORD_POLICIES} (N an integer >= 0)")
+
 
 def records_path(run_dir: str | Path, split: str, num_shards: int = 1, shard_index: int = 0) -> Path:
     name = f"{split}.jsonl" if num_shards == 1 else f"{split}.shard{shard_index}of{num_shards}.jsonl"

@@ -18,10 +18,10 @@ import numpy as np
 from ..data.episode import Episode
 from ..deliberation.corridor import corridor_state_online
 from ..deliberation.presets import Thresholds, get_thresholds
-from ..deliberation.vocab import CORRIDOR_STATES
+from ..vocab import CORRIDOR_STATES
 from ..geometry import body_to_world, path_length
 from ..policy.base import StepInput
-from ..policy.decision import Decision
+from ..decision import Decision
 from ..sim.base import SimulatorFault
 from .records import RecordWriter
 

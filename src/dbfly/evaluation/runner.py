@@ -9,35 +9,27 @@ from typing import Callable, Sequence
 from ..data.spawnarea import DEFAULT_MAX_TARGET_MATCH_M
 from ..data.uav_vln_fov import load_episodes
 from .metrics import format_table, load_records, metrics_by_split, write_metrics
-from .records import RecordWriter, records_path
+from .records import RecordWriter, records_path, should_record
 from .rollout import EvalSettings, RolloutEngine, shard
 from .run_guard import RunLock, check_fingerprint, lock_name
 
 log = logging.getLogger("dbfly.eval")
-EVAL_SPLITS = ("test", "unobject", "unscene")
 
 
-def resolve_splits(split: str) -> list[str]:
-    if split == "all":
-        return list(EVAL_SPLITS)
-    return [s.strip() for s in str(split).split(",") if s.strip()]
-
-
-def make_recorder(run_dir: Path, rerun: str) -> Callable | None:
-    """Rerun .rrd per selected episode, written into <run dir>/recordings/<split>/<id>.rrd."""
-    if rerun == "none":
-        return None
-    from ..tracking.rerun_log import record_episode, should_record
-
+def make_recorder(run_dir: Path, rerun: str, write_recording: Callable | None) -> Callable | None:
+    """A recording per selected episode (eval.rerun), into <run dir>/recordings/<split>/<id>.rrd, by
+    `write_recording` (tracking.rerun_log.record_episode, handed down: evaluation sits below tracking)."""
     should_record(rerun, 0, True)  # validates the selector before any episode is flown
+    if rerun == "none" or write_recording is None:
+        return None
 
     def recorder(record: dict, slot) -> None:
         if not should_record(rerun, record["index"], record["success"]):
             return
         world = getattr(slot.sim, "world", None)
         path = run_dir / "recordings" / record["split"] / f"{record['id']}.rrd"
-        record_episode(path, record, world=world, frames=slot.frames or None,
-                       expert_positions=slot.episode.positions, instruction=slot.episode.raw_instruction)
+        write_recording(path, record, world=world, frames=slot.frames or None,
+                        expert_positions=slot.episode.positions, instruction=slot.episode.raw_instruction)
 
     return recorder
 
@@ -65,8 +57,6 @@ def missing_recordings(run_dir: Path, rerun: str) -> list[str]:
     (a failed write, or a run killed between its record and its recording)."""
     if rerun == "none":
         return []
-    from ..tracking.rerun_log import should_record
-
     recs = load_records(run_dir)
     return sorted(f"{r['split']}/{r['id']}" for rs in recs.values() for r in rs
                   if should_record(rerun, int(r.get("index", 0)), bool(r.get("success")))
@@ -77,20 +67,21 @@ def evaluate(policy, make_sim: Callable[[], object], data_root: str | Path, spli
              settings: EvalSettings, thresholds="paper", skip_invalid: bool = False, meta_dir=None,
              progress: bool = True, protocol: str = "dbfly", n_boot: int = 2000, seed: int = 0,
              only_ids: dict | None = None, fingerprint: dict | None = None, resume: str = "strict",
-             max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M) -> dict:
+             max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M, write_recording: Callable | None = None) -> dict:
     """Run every split (resuming finished episodes), then compute metrics from all records.
 
     The run directory is locked for the whole run (a second evaluator into it is refused, naming
     the holder's pid). ``fingerprint`` (what decides the results) is stored with the records; a
     resume under a different one is refused unless ``resume='force'``. ``only_ids`` ({split: ids})
-    restricts a split to some episodes (e.g. the held-out validation episodes of train)."""
+    restricts a split to some episodes (e.g. the held-out validation episodes of train).
+    ``write_recording(path, record, **views)`` writes an episode's recording (none without it)."""
     run_dir = Path(run_dir)
     episodes = load_splits(data_root, splits, skip_invalid, meta_dir, only_ids, max_target_match_m)
     with RunLock(run_dir, lock_name(settings.num_shards, settings.shard_index)):
         forced = check_fingerprint(run_dir, fingerprint, resume) if fingerprint is not None else []
         if forced:
             log.warning("resuming %s under other settings (eval.resume=force): %s", run_dir, "; ".join(forced))
-        recorder = make_recorder(run_dir, settings.rerun)
+        recorder = make_recorder(run_dir, settings.rerun, write_recording)
         engine = RolloutEngine(policy, make_sim, settings, thresholds, recorder)
         repaired = 0
         close_problems: list = []
@@ -112,7 +103,7 @@ def evaluate(policy, make_sim: Callable[[], object], data_root: str | Path, spli
             if hasattr(make_sim, "close"):  # e.g. the AirSim pool closes the scenes its scene server opened
                 close_problems = list(make_sim.close() or [])
         metrics = metrics_from_run(run_dir, protocol, n_boot, seed)
-        missing = missing_recordings(run_dir, settings.rerun)
+        missing = missing_recordings(run_dir, settings.rerun if write_recording is not None else "none")
         if missing:
             log.warning("%d selected episode(s) have no recording: %s", len(missing), ", ".join(missing[:10]))
         load_skipped: Counter = Counter()

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..data.episode import Episode
 from ..data.samples import Sample, label_counts, samples_at
-from ..deliberation import vocab
+from .. import vocab
 from ..deliberation.labelling import Labels, label_episodes
 from ..geometry import quat_to_yaw
 from ..sim.expert import ExpertPlanningError, plan_expert

@@ -1,4 +1,4 @@
-"""Model and policy construction from the config (shared by dbfly-train and dbfly-eval)."""
+"""The model of a config: its directory (a local checkpoint, or the tiny model built into the cache) and its loading."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -45,13 +45,3 @@ def load(cfg: DictConfig, adapter: str | None = None):
         model = PeftModel.from_pretrained(model, adapter, is_trainable=False)
     return model, processor
 
-
-def vlm_policy(cfg: DictConfig, model=None, processor=None, variant=None):
-    from ..policy.vlm import VLMPolicy
-    from ..variants import variant_from_config
-
-    if model is None:
-        model, processor = load(cfg, cfg.policy.get("adapter"))
-    return VLMPolicy(model, processor, variant or variant_from_config(cfg.variant), image_size=view_size(cfg),
-                     decoding=cfg.policy.decoding, max_new_tokens=int(cfg.policy.max_new_tokens),
-                     decimals=int(cfg.decimals))

@@ -7,7 +7,7 @@ from typing import Sequence
 
 import torch
 
-from dbfly.policy.decision import ACTIONS, DIAGNOSES, DIRECTIONS, N_WAYPOINTS, STOP_VALUES
+from dbfly.vocab import ACTIONS, DIAGNOSES, DIRECTIONS, N_WAYPOINTS, STOP_VALUES
 from dbfly.variants import Variant, get_variant
 
 _ENUMS: dict[str, tuple[str, ...]] = {

@@ -32,10 +32,11 @@ import numpy as np
 
 from ..deliberation.decision_chain import target_direction
 from ..deliberation.presets import PAPER
-from ..deliberation.vocab import DIRECTIONS
+from ..vocab import DIRECTIONS, LANDMARK_PHRASES
 from ..geometry import world_to_body, yaw_to_quat
 from ..sim.render import render_views
-from ..sim.world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, make_world, sample_object_position
+from ..sim.layout import make_world
+from ..sim.world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, sample_object_position
 
 __all__ = ["PRETRAIN_SEED_BASE", "QUESTION_KINDS", "SYSTEM_PROMPT", "VQASample", "ViewFacts", "world_seed",
            "vocabulary", "object_facts", "answer", "question", "make_world_samples", "corpus_texts", "pretrain_messages"]
@@ -175,12 +176,9 @@ def pretrain_messages(q: str, a: "str | None" = None) -> list[dict]:
 def corpus_texts(seed: int = 0, n: int = 600) -> list[str]:
     """Question and answer texts for the tokenizer's corpus (every kind, category, colour,
     direction, location and landmark word), deterministic in `seed`."""
-    from ..sim.world import _MATERIAL_PHRASES, _NEAR_PHRASES
-
     rng = np.random.default_rng([seed, 0x9E7])
     cats, cols = list(OBJECT_CATEGORIES), list(COLOURS)
-    nears = sorted(set(_NEAR_PHRASES.values()) | set(_MATERIAL_PHRASES.values()) |
-                   {"by the pond", "by the water", "on the city street", "on the quay"})
+    nears = sorted(LANDMARK_PHRASES)
     locs = [None] + [(c, r) for c in ("left", "centre", "right") for r in ("top", "middle", "bottom")]
     out = [SYSTEM_PROMPT] * 4
     for i in range(n):

@@ -137,13 +137,6 @@ CHAT_TEMPLATE = (
     "{%- endif -%}"
 )
 
-# Instruction vocabulary beyond the simulator's categories and colours.
-_LANDMARKS = (
-    "near the building", "near the warehouse", "beside the containers", "near the trees",
-    "near the kiosk", "near the tanks", "near the shed", "on the grass", "on the road",
-    "on the pavement", "on the water", "in the yard", "on the path", "on the sand",
-    "on the city street", "by the pond", "by the water", "in the parking lot", "by the river",
-)
 _TEMPLATES = (
     "Fly to the {colour} {category} {landmark}.",
     "Fly to the {category} {landmark}.",
@@ -237,13 +230,12 @@ def build_corpus(seed: int = 0, n_answers: int = 3000) -> list[str]:
     states over templated instructions), the pretraining stage's questions and answers, and
     `n_answers` serialized answers (random valid fields, random waypoints, 4 decimals).
     Deterministic in `seed`."""
-    from dbfly.policy.decision import ACTIONS, CORRIDOR_STATES, DIAGNOSES, DIRECTIONS
-    from dbfly.prompting import serialize_answer, system_prompt, user_prompt
-    from dbfly.sim.world import COLOURS, OBJECT_CATEGORIES
-    from dbfly.variants import VARIANTS
+    from ..prompting import serialize_answer, system_prompt, user_prompt
+    from ..variants import VARIANTS
+    from ..vocab import ACTIONS, CATEGORY_NAMES, COLOUR_NAMES, CORRIDOR_STATES, DIAGNOSES, DIRECTIONS, LANDMARK_PHRASES
 
     rng = np.random.default_rng([seed, 0x7179])
-    cats, cols = list(OBJECT_CATEGORIES), list(COLOURS)
+    cats, cols = list(CATEGORY_NAMES), list(COLOUR_NAMES)
     out: list[str] = []
     variants = list(VARIANTS.values())
     for v in variants:
@@ -252,7 +244,7 @@ def build_corpus(seed: int = 0, n_answers: int = 3000) -> list[str]:
     for _ in range(240):
         t = _TEMPLATES[rng.integers(len(_TEMPLATES))]
         instructions.append(t.format(colour=cols[rng.integers(len(cols))], category=cats[rng.integers(len(cats))],
-                                     landmark=_LANDMARKS[rng.integers(len(_LANDMARKS))]))
+                                     landmark=LANDMARK_PHRASES[rng.integers(len(LANDMARK_PHRASES))]))
     for k, ins in enumerate(instructions):
         v = variants[k % len(variants)]
         prior = DIRECTIONS[k % len(DIRECTIONS)]

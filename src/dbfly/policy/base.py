@@ -5,7 +5,7 @@ from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
 from ..data.episode import Episode, Observation
-from .decision import Decision
+from ..decision import Decision
 
 
 @dataclass

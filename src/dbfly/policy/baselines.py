@@ -8,7 +8,7 @@ import numpy as np
 
 from ..geometry import world_to_body
 from .base import StepInput
-from .decision import Decision
+from ..decision import Decision
 
 K = 5
 

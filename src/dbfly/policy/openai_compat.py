@@ -17,7 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
 
 from ..prompting import answer_json_schema, build_messages, parse_answer
-from .decision import Decision
+from ..decision import Decision
 from .stopping import DetectorStop, ThresholdStop
 from .wire import encode_image
 

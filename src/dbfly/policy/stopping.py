@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 
 from .base import StepInput
-from .decision import Decision
+from ..decision import Decision
 
 
 class ThresholdStop:

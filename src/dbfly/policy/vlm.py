@@ -13,7 +13,7 @@ import torch
 from ..prompting import build_messages, parse_answer
 from ..variants import Variant, get_variant
 from .base import StepInput
-from .decision import Decision
+from ..decision import Decision
 from .stopping import DetectorStop, ThresholdStop
 
 DETECTOR_DEPTH = {"dg3vln_style": 8.0}  # 3DG-VLN's threshold; TravelUAV's 18 m otherwise

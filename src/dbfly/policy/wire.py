@@ -26,7 +26,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .decision import CORRIDOR_STATES, DIRECTIONS, Decision
+from dbfly.decision import Decision
+from dbfly.vocab import CORRIDOR_STATES, DIRECTIONS
 
 PROTOCOL_VERSION = 1
 IMAGE_ENCODINGS = ("raw", "png", "jpeg")

@@ -18,7 +18,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from ..deliberation.vocab import ACTIONS
+from ..vocab import ACTIONS
 from .tables import SPLIT_NAMES, SPLITS, STUDIES, row_label
 
 _UNKNOWN = "(none)"

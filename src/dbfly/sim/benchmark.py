@@ -23,14 +23,14 @@ from ..data.spawnarea import SpawnRecord
 from ..data.uav_vln_fov import write_episode, write_meta
 from ..deliberation.decision_chain import target_direction
 from ..deliberation.presets import PAPER
-from ..deliberation.vocab import DIRECTIONS
+from ..vocab import DIRECTIONS, SPLITS
 from ..geometry import world_to_body, yaw_to_quat
-from .world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, make_world, sample_object_position
+from .layout import make_world
+from .world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, sample_object_position
 
 SEEN_STYLES_DEFAULT = tuple(s for s in STYLES if s != "waterfront")
 PRIOR_AZIMUTH = {"front": (-25.0, 25.0), "front_left": (-42.0, -32.0), "front_right": (32.0, 42.0)}  # degrees
 WORLD_EXTENT = 160.0
-SPLIT_ORDER = ("train", "test", "unobject", "unscene")
 
 
 class GenerationError(RuntimeError):
@@ -87,7 +87,7 @@ def split_priors(shares: dict, n: int, seed: int, split: str) -> list[str]:
     counts = np.floor(quota).astype(int)
     counts[np.argsort(-(quota - counts), kind="stable")[: n - counts.sum()]] += 1
     priors = [k for k, c in zip(names, counts) for _ in range(c)]
-    np.random.default_rng([seed, SPLIT_ORDER.index(split), 7]).shuffle(priors)
+    np.random.default_rng([seed, SPLITS.index(split), 7]).shuffle(priors)
     return priors
 
 
@@ -134,7 +134,7 @@ def make_episode(split: str, index: int, prior_wanted: str, cfg: dict, specs: li
     """One episode, deterministic in (seed, split, index); failed draws are retried and counted."""
     from .expert import ExpertPlanningError, plan_expert
 
-    rng = np.random.default_rng([int(cfg["seed"]), SPLIT_ORDER.index(split), index])
+    rng = np.random.default_rng([int(cfg["seed"]), SPLITS.index(split), index])
     for _ in range(max_tries):
         spec = specs[int(rng.integers(len(specs)))]
         world = base_world(spec)
@@ -233,9 +233,9 @@ def generate_benchmark(cfg: Any, root: str | Path, overwrite: bool = True) -> di
             shutil.rmtree(root / split, ignore_errors=True)
     root.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    unknown = sorted(set(cfg["splits"]) - set(SPLIT_ORDER))
+    unknown = sorted(set(cfg["splits"]) - set(SPLITS))
     if unknown:
-        raise ValueError(f"unknown splits {unknown} in benchmark config; expected {SPLIT_ORDER}")
+        raise ValueError(f"unknown splits {unknown} in benchmark config; expected {SPLITS}")
     jobs = [(split, i, prior, cfg, str(root)) for split, n in cfg["splits"].items()
             for i, prior in enumerate(split_priors(cfg["prior_shares"], int(n), int(cfg["seed"]), split))]
     workers = max(1, int(cfg.get("workers", 1)))

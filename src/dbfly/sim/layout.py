@@ -264,7 +264,8 @@ _BACKGROUND = {"city": "pavement", "park": "grass", "waterfront": "grass", "indu
 _BUILD = {"city": _city, "park": _park, "waterfront": _waterfront, "industrial": _industrial}
 
 
-def build_layout(style: str, rng: np.random.Generator, extent: float = 150.0) -> World:
+def make_world(style: str, rng: np.random.Generator, extent: float = 150.0) -> World:
+    """The procedural layout of one style: its ground regions, obstacles and landmarks."""
     if style not in STYLES:
         raise ValueError(f"unknown style {style!r}; expected one of {STYLES}")
     bg = _BACKGROUND[style]

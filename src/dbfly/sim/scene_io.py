@@ -38,6 +38,13 @@ def scene_renderer(size: int = 128):
     return render
 
 
+def install_renderer(size: int = 128) -> None:
+    """The dataset reader renders procedural episodes' views at `size` (scene.json beside them)."""
+    from ..data.uav_vln_fov import set_scene_renderer
+
+    set_scene_renderer(scene_renderer(size))
+
+
 def start_visibility(episode, size: int = 128) -> bool | None:
     """Is the target's object mask in the start front or down view? None without a scene."""
     from .render import render_views

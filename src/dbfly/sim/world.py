@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from ..vocab import CITY_STREET, MATERIAL_PHRASES, NEAR_PHRASES, POND, QUAY, WATERSIDE
+
 STYLES = ("city", "park", "waterfront", "industrial")
 MATERIALS = ("grass", "road", "pavement", "water", "concrete", "dirt", "sand", "marking")
 KIND_OBSTACLE, KIND_OBJECT = 0, 1
@@ -92,11 +94,6 @@ COLOURS: dict[str, tuple[int, int, int]] = {
 _ROLE_COLOURS = {"dark": (38, 38, 42), "glass": (70, 95, 120), "skin": (225, 185, 150),
                  "white": (236, 236, 236), "metal": (150, 152, 158)}
 
-# Phrases for instruction text, by the nearest obstacle category and by ground material.
-_NEAR_PHRASES = {"building": "near the building", "warehouse": "near the warehouse", "container": "beside the containers",
-                 "tree": "near the trees", "kiosk": "near the kiosk", "tank": "near the tanks", "shed": "near the shed"}
-_MATERIAL_PHRASES = {"grass": "on the grass", "road": "on the road", "pavement": "on the pavement", "water": "on the water",
-                     "concrete": "in the yard", "dirt": "on the path", "sand": "on the sand", "marking": "on the road"}
 
 
 def _rot_local(d: np.ndarray, yaw: np.ndarray) -> np.ndarray:
@@ -204,24 +201,24 @@ class World:
         xy = np.asarray(xy, float)[:2]
         mat = MATERIALS[int(self.ground_material(xy))]
         if mat == "water":
-            return "on the water"
+            return MATERIAL_PHRASES["water"]
         ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
         ring = xy + np.stack([np.cos(ang), np.sin(ang)], -1)[None] * np.array([4.0, 8.0, 12.0])[:, None, None]
         if np.any(self.ground_material(ring.reshape(-1, 2)) == MATERIALS.index("water")):
-            return "by the pond" if self.style == "park" else "by the water"
+            return POND if self.style == "park" else WATERSIDE
         obs = np.flatnonzero(self.box_kind == KIND_OBSTACLE)
         if len(obs) and mat in ("concrete", "pavement", "dirt", "sand", "grass"):
             loc = _rot_local(np.concatenate([xy, [0.0]])[None] - self.box_center[obs], self.box_yaw[obs])
             gap = np.linalg.norm(np.maximum(np.abs(loc[:, :2]) - self.box_half[obs, :2], 0), axis=-1)
             k = int(np.argmin(gap))
-            phrase = _NEAR_PHRASES.get(self.box_category[obs[k]])
+            phrase = NEAR_PHRASES.get(self.box_category[obs[k]])
             if gap[k] < radius and phrase and not (mat == "grass" and self.box_category[obs[k]] == "tree"):
                 return phrase
         if mat in ("road", "marking") and self.style == "city":
-            return "on the city street"
+            return CITY_STREET
         if mat in ("pavement", "concrete") and self.style == "waterfront":
-            return "on the quay"
-        return _MATERIAL_PHRASES[mat]
+            return QUAY
+        return MATERIAL_PHRASES[mat]
 
     # -------------------------------------------------------------- collision
     def obstacle_hit(self, points: np.ndarray, clearance: float = 0.0, ground_clearance: float = 0.0,
@@ -352,10 +349,3 @@ def sample_object_position(world: World, category: str, rng: np.random.Generator
     free = ~world.obstacle_hit(pts3.reshape(-1, 3), clearance=margin).reshape(pts.shape[:2]).any(-1)
     good = np.flatnonzero(ok & free)
     return cand[good[0]].copy() if len(good) else None
-
-
-def make_world(style: str, rng: np.random.Generator, extent: float = 150.0) -> World:
-    """Procedural layout of one style (see layout.py)."""
-    from dbfly.sim.layout import build_layout
-
-    return build_layout(style, rng, extent)

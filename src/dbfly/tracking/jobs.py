@@ -10,7 +10,7 @@ log = logging.getLogger("dbfly.tracking")
 PARENT_ENV = "DBFLY_MLFLOW_PARENT_RUN_ID"
 
 
-def _sweep_dir() -> Path | None:
+def sweep_dir() -> Path | None:
     """The multirun sweep directory when this job is part of one."""
     try:
         from hydra.core.hydra_config import HydraConfig
@@ -33,7 +33,7 @@ class JobTracker:
 
         t = cfg.tracking
         self.uri = ml.tracking_uri(t.uri, t.log_dir)
-        sweep = _sweep_dir()
+        sweep = sweep_dir()
         parent = os.environ.get(PARENT_ENV) or (ml.read_parent_marker(sweep) if sweep else None)
         name = cfg.get("job_name") or name or f"{cfg.variant.name}-seed{cfg.seed}"
         # start_job_run / create_parent_run take the experiment's name, not its id

@@ -42,40 +42,17 @@ import rerun.blueprint as rrb
 from rerun.error_utils import catch_and_log_exceptions
 
 from dbfly.geometry import body_to_world, yaw_to_quat
+from dbfly.evaluation.records import RECORD_POLICIES, should_record  # noqa: F401 (the selector of eval.rerun)
 from dbfly.sim.world import GROUND_CELL, KIND_OBSTACLE, World
 
 APPLICATION_ID = "dbfly"
 STEP_TIMELINE = "step"
-RECORD_POLICIES = ("all", "failures", "none", "first:N")
 
 _FLOWN_COLOUR, _EXPERT_COLOUR = (30, 144, 255), (255, 140, 0)
 _TARGET_COLOUR, _UAV_COLOUR = (255, 0, 255), (250, 250, 250)
 _WAYPOINT_COLOUR, _BAD_WAYPOINT_COLOUR = (255, 230, 0), (230, 40, 40)
 _IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 _DECISION_FIELDS = ("target_direction", "corridor_state", "diagnosis", "action", "stop")
-
-
-# ------------------------------------------------------------------------ selector
-def should_record(policy: str, index: int, success: bool) -> bool:
-    """Whether episode number `index` (0-based, in evaluation order) gets a recording.
-
-    policy: "all", "failures" (episodes that did not succeed), "none", or "first:N" (the
-    first N episodes, N >= 0). Anything else raises ValueError naming it."""
-    p = str(policy).strip().lower() if policy is not None else ""
-    if p == "all":
-        return True
-    if p == "none":
-        return False
-    if p == "failures":
-        return not bool(success)
-    if p.startswith("first:"):
-        try:
-            n = int(p[len("first:"):])
-        except ValueError:
-            n = -1
-        if n >= 0:
-            return int(index) < n
-    raise ValueError(f"unknown rerun record policy {policy!r}; expected one of {RECORD_POLICIES} (N an integer >= 0)")
 
 
 # ------------------------------------------------------------------------ helpers
