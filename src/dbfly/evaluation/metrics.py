@@ -1,6 +1,7 @@
 """Metrics of closed-loop runs, computed from episode records only (PROTOCOL.md section 4).
 
-A record is one finished episode, a dict read from a JSON line of
+A record is one finished episode, an EpisodeResult (evaluation/records.py; a plain dict with its
+keys reads the same) read from a JSON line of
 ``<run dir>/records/<split>.jsonl`` or ``<run dir>/records/<split>.shard<k>of<n>.jsonl``.
 The split of an episode is its record's ``split`` field, never a folder or file name.
 
@@ -18,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..vocab import END_REASONS, EVAL_SPLITS, SPLIT_NAMES
+from .records import EpisodeResult
 
 PROTOCOLS = {"dbfly": "oracle_success", "dense": "oracle_success_dense"}
 SUCCESS_RADIUS = 10.0
@@ -316,6 +318,7 @@ def load_records(run_dir) -> RecordSet:
                 raise ValueError(f"{path}:{no}: malformed record line ({e})") from None
             if not isinstance(r, dict):
                 raise ValueError(f"{path}:{no}: a record must be a JSON object")
+            r = EpisodeResult.from_record(r)
             try:
                 k = _key(r)
             except ValueError as e:

@@ -23,7 +23,7 @@ from ..geometry import body_to_world, path_length
 from ..policy.base import StepInput
 from ..decision import Decision
 from ..sim.base import SimulatorFault
-from .records import RecordWriter
+from .records import EpisodeResult, RecordWriter
 
 
 log = logging.getLogger("dbfly.eval")
@@ -256,34 +256,31 @@ class RolloutEngine:
         elif len(slot.decisions) >= self.s.max_steps:
             slot.end_reason = "step_limit"
 
-    def record_of(self, slot: _Slot) -> dict:
+    def record_of(self, slot: _Slot) -> EpisodeResult:
         ep = slot.episode
         pos = np.array(slot.positions)
         dists = np.linalg.norm(pos - ep.target_position, axis=1)
         final = float(dists[-1])
         success = slot.end_reason == "stop" and not slot.collided and final <= self.s.success_radius
-        return {
-            "id": ep.id, "split": ep.split, "scene": ep.scene, "index": slot.index, "instruction": ep.instruction,
-            "prior": ep.prior, "success": bool(success),
-            "oracle_success": bool(dists.min() <= self.s.success_radius),
-            "oracle_success_dense": bool(min(slot.flown_min, dists.min()) <= self.s.success_radius),
-            "final_distance": final, "min_distance": float(dists.min()),
-            "expert_path_length": path_length(ep.positions), "path_length": path_length(pos),
-            "steps": len(slot.decisions), "end_reason": slot.end_reason, "error": slot.error,
-            "parse_failures": slot.parse_failures, "fallbacks": dict(slot.fallbacks),
-            "policy_faults": dict(slot.faults), "collision": slot.collided,
-            "sim_restarts": slot.restarts, "sim_preemptions": slot.preemptions,
-            "sim_faults": dict(slot.sim_faults), "sim_events": dict(slot.sim_events),
-            "positions": pos, "orientations": np.array(slot.orientations),
-            "target": np.asarray(ep.target_position, float), "decisions": slot.decisions,
-        }
+        return EpisodeResult(
+            id=ep.id, split=ep.split, scene=ep.scene, index=slot.index, instruction=ep.instruction, prior=ep.prior,
+            success=bool(success), oracle_success=bool(dists.min() <= self.s.success_radius),
+            oracle_success_dense=bool(min(slot.flown_min, dists.min()) <= self.s.success_radius),
+            final_distance=final, min_distance=float(dists.min()),
+            expert_path_length=path_length(ep.positions), path_length=path_length(pos),
+            steps=len(slot.decisions), end_reason=slot.end_reason, error=slot.error,
+            parse_failures=slot.parse_failures, fallbacks=dict(slot.fallbacks), policy_faults=dict(slot.faults),
+            collision=slot.collided, sim_restarts=slot.restarts, sim_preemptions=slot.preemptions,
+            sim_faults=dict(slot.sim_faults), sim_events=dict(slot.sim_events),
+            positions=pos, orientations=np.array(slot.orientations), target=np.asarray(ep.target_position, float),
+            decisions=slot.decisions)
 
     # ------------------------------------------------------------------ the loop
-    def run(self, indexed: Sequence[tuple[int, Episode]], writer: RecordWriter, progress=None) -> list[dict]:
+    def run(self, indexed: Sequence[tuple[int, Episode]], writer: RecordWriter, progress=None) -> list[EpisodeResult]:
         pending = [(i, e) for i, e in indexed if e.id not in writer.done]
         pending.reverse()
         active: list[_Slot] = []
-        finished: list[dict] = []
+        finished: list[EpisodeResult] = []
 
         def finish(slot: _Slot):
             rec = self.record_of(slot)
@@ -292,9 +289,9 @@ class RolloutEngine:
                 try:
                     self.recorder(rec, slot)
                 except Exception as e:  # noqa: BLE001 - a recording that cannot be written never ends the run
-                    self.recording_failures.append((rec["split"], rec["id"], f"{type(e).__name__}: {e}"))
+                    self.recording_failures.append((rec.split, rec.id, f"{type(e).__name__}: {e}"))
                     log.error("episode %s/%s: its recording could not be written (%s: %s)",
-                              rec["split"], rec["id"], type(e).__name__, e)
+                              rec.split, rec.id, type(e).__name__, e)
             if slot.sim is not None:
                 slot.sim.close()
             finished.append(rec)

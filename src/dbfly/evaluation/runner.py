@@ -9,7 +9,7 @@ from typing import Callable, Sequence
 from ..data.spawnarea import DEFAULT_MAX_TARGET_MATCH_M
 from ..data.uav_vln_fov import load_episodes
 from .metrics import format_table, load_records, metrics_by_split, write_metrics
-from .records import RecordWriter, records_path, should_record
+from .records import EpisodeResult, RecordWriter, records_path, should_record
 from .rollout import EvalSettings, RolloutEngine, shard
 from .run_guard import RunLock, check_fingerprint, lock_name
 
@@ -23,11 +23,11 @@ def make_recorder(run_dir: Path, rerun: str, write_recording: Callable | None) -
     if rerun == "none" or write_recording is None:
         return None
 
-    def recorder(record: dict, slot) -> None:
-        if not should_record(rerun, record["index"], record["success"]):
+    def recorder(record: EpisodeResult, slot) -> None:
+        if not should_record(rerun, record.index, record.success):
             return
         world = getattr(slot.sim, "world", None)
-        path = run_dir / "recordings" / record["split"] / f"{record['id']}.rrd"
+        path = run_dir / "recordings" / record.split / f"{record.id}.rrd"
         write_recording(path, record, world=world, frames=slot.frames or None,
                         expert_positions=slot.episode.positions, instruction=slot.episode.raw_instruction)
 
