@@ -1,6 +1,8 @@
-# dbfly-eval: the root config with the evaluation splits by default.
+# dbfly-eval: a policy (a baseline, or policy=vlm with model=...) on the evaluation splits.
 defaults:
-  - config
+  - base
+  - policy: expert
+  - train: null  # model=tiny names its training recipe; dbfly-eval reads none of it
   - model: tiny  # used by policy=vlm (model.path=<checkpoint> for a real one)
   - tracking: mlflow  # one MLflow run per evaluation, as dbfly-train's jobs (tracking=none: off)
   - _self_

@@ -2,6 +2,7 @@
 defaults:
   - base
   - policy: vlm
+  - train: null  # model=tiny names its training recipe; dbfly-serve reads none of it
   - model: tiny
   - _self_
 

@@ -7,7 +7,10 @@ defaults:
   - model: tiny
   - tracking: mlflow
   - _self_
+  - job: null  # a baseline or a lever of the full variant (conf/job); a variant row is variant=NAME
   - experiment: null  # a named study from experiments/ (conf/experiment links there)
+
+job_name: ${variant.name}  # the run's name (MLflow, run dir, report row); conf/job/* name their own
 
 hydra:
   callbacks:

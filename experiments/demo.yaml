@@ -5,6 +5,7 @@
 # CPU-sized: training capped at train.max_train_samples samples per variant.
 defaults:
   - override /hydra/launcher: local_parallel
+  - override /hydra/sweeper: dbfly_rows  # rows: baselines (job=...) and variants (variant=...)
 study: demo
 threads: 1  # two jobs in parallel on two cores
 train:
@@ -19,5 +20,6 @@ eval:
 hydra:
   mode: MULTIRUN
   sweeper:
-    params:
-      +job: random,fixed,expert,zero_shot,traveluav_style,dg3vln_style,full,wo_vgsd,wo_smdc,wo_corr,wo_stop,wo_s,wo_cv,wo_cvs
+    rows: [job=random, job=fixed, job=expert, job=zero_shot, variant=traveluav_style, variant=dg3vln_style,
+           variant=full, variant=wo_vgsd, variant=wo_smdc, variant=wo_corr, variant=wo_stop, variant=wo_s,
+           variant=wo_cv, variant=wo_cvs]

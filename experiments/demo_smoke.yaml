@@ -23,5 +23,4 @@ model:
     batch_size: 4
 hydra:
   sweeper:
-    params:
-      +job: random,fixed,full,wo_vgsd
+    rows: [job=random, job=fixed, variant=full, variant=wo_vgsd]

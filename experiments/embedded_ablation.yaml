@@ -10,6 +10,7 @@
 #   dbfly-eval compare +a=<sweep>/<variant run> +b=<sweep>/<full run>   (per variant and seed, paired)
 defaults:
   - override /hydra/launcher: local_parallel
+  - override /hydra/sweeper: dbfly_rows  # rows: baselines (job=...) and variants (variant=...)
 study: embedded_ablation
 threads: 1  # two jobs in parallel on two cores
 train:
@@ -21,6 +22,7 @@ eval:
 hydra:
   mode: MULTIRUN
   sweeper:
+    rows: [job=random, job=fixed, job=zero_shot, variant=traveluav_style, variant=dg3vln_style, variant=full,
+           variant=wo_vgsd, variant=wo_smdc, variant=wo_corr, variant=wo_stop, variant=wo_s, variant=wo_cv, variant=wo_cvs]
     params:
-      +job: random,fixed,zero_shot,traveluav_style,dg3vln_style,full,wo_vgsd,wo_smdc,wo_corr,wo_stop,wo_s,wo_cv,wo_cvs
       seed: 42,1

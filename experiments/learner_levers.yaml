@@ -6,10 +6,12 @@
 #   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
 #   dbfly-report report.sweep_dir=<sweep dir> report.studies=[learner_levers]
 #   dbfly-eval compare +a=<sweep>/<full run> +b=<sweep>/<full_random_init run>   (paired, per seed)
+defaults:
+  - override /hydra/sweeper: dbfly_rows
 study: learner_levers
 hydra:
   mode: MULTIRUN
   sweeper:
+    rows: [job=full_random_init, variant=full, job=full_dagger, job=full_lr1e-3]
     params:
-      +job: full_random_init,full,full_dagger,full_lr1e-3
       seed: 42,1,2

@@ -5,4 +5,4 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      +job: full,wo_vgsd,wo_smdc,wo_corr,wo_stop
+      variant: full,wo_vgsd,wo_smdc,wo_corr,wo_stop

@@ -5,4 +5,4 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      +job: wo_cv,wo_cvs,wo_s,full
+      variant: wo_cv,wo_cvs,wo_s,full

@@ -328,7 +328,7 @@ def test_train_multirun_lands_in_configured_experiment(tiny_bench, tmp_path):
     import sys
 
     logs, sweep = tmp_path / "logs", tmp_path / "sweep"
-    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "+job=fixed,random", f"data.root={tiny_bench}",
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "job=fixed,random", f"data.root={tiny_bench}",
                         f"paths.log_dir={logs}", f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.sweep.dir={sweep}",
                         "model.pretrain.enabled=false", "eval.max_steps=3", "train.eval_splits=test", "+study=e2e",
                         "threads=1", "eval.progress=false", "--multirun"], capture_output=True, text=True)

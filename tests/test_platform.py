@@ -13,11 +13,22 @@ ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 EXPERIMENTS = sorted(p.stem for p in (ROOT / "experiments").glob("*.yaml"))
 JOBS = sorted(p.stem for p in (CONF / "job").glob("*.yaml"))
+VARIANT_FILES = sorted(p.stem for p in (CONF / "variant").glob("*.yaml"))
 
 
 def compose_train(overrides):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         return compose(config_name="train_app", overrides=overrides, return_hydra_config=True)
+
+
+def study_rows(cfg) -> list[str]:
+    """The job names of a study's rows: `hydra.sweeper.rows` (job=... or variant=...), or the
+    variants (or jobs) swept as params."""
+    sw = cfg.hydra.sweeper
+    if sw.get("rows"):
+        return [r.split("=", 1)[1] for r in sw.rows]
+    params = sw.params
+    return str(params["variant"] if "variant" in params else params["job"]).split(",")
 
 
 def test_studies_are_present():
@@ -31,35 +42,95 @@ def test_every_experiment_composes(experiment):
     assert cfg.hydra.mode.name == "MULTIRUN"
     params = cfg.hydra.sweeper.params
     if experiment != "optuna_search":
-        jobs = str(params["+job"]).split(",")
-        assert set(jobs) <= set(JOBS)
+        assert set(study_rows(cfg)) <= set(JOBS) | set(VARIANT_FILES)
+        for row in getattr(cfg.hydra.sweeper, "rows", None) or []:  # each row composes, named as its job
+            assert compose_train([row]).job_name == row.split("=", 1)[1]
     else:
         assert cfg.hydra.sweeper.metric == "val_SR" and cfg.train.val_closed_loop
 
 
 @pytest.mark.parametrize("job", JOBS)
 def test_every_job_composes(job):
-    cfg = compose_train([f"+job={job}"])
+    cfg = compose_train([f"job={job}"])  # job is in the defaults: no plus
     assert cfg.job_name == job
     if job in ("random", "fixed", "expert"):
         assert cfg.policy.name == job
-    else:
-        assert cfg.policy.name == "vlm"
-        assert cfg.variant.name == ("full" if job in ("zero_shot", "full_random_init", "full_dagger", "full_lr1e-3") else job)
+    else:  # the levers of the full variant
+        assert cfg.policy.name == "vlm" and cfg.variant.name == "full"
     assert cfg.train.enabled == (job != "zero_shot")
     # the learner's levers differ from the full job in their lever only
     assert cfg.model.pretrain.enabled == (job != "full_random_init")
     assert cfg.train.dagger_rounds == (1 if job == "full_dagger" else 0)
 
 
+def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
+    assert set(JOBS) == {"random", "fixed", "expert", "zero_shot", "full_random_init", "full_dagger", "full_lr1e-3"}
+    cfg = compose_train(["variant=wo_corr"])
+    assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
+    from omegaconf import OmegaConf
+
+    assert "${oc.select:job_name,${variant.name}}" in OmegaConf.to_container(cfg.hydra.sweep)["subdir"]  # run dirs
+
+
+def test_every_variant_file_is_the_variant_record():
+    from omegaconf import OmegaConf
+
+    from dbfly.variants import VARIANTS, variant_from_config
+
+    assert set(VARIANT_FILES) == set(VARIANTS)
+    for name in VARIANT_FILES:
+        assert variant_from_config(OmegaConf.load(CONF / "variant" / f"{name}.yaml")) == VARIANTS[name]
+
+
+def test_each_app_has_only_its_own_keys():
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        train = compose("train_app")
+        evaluate = compose("eval_app")
+        data = compose("config")
+        bench = compose("bench_app")
+    others = {"format", "stats", "preview", "bench", "benchmark"}
+    assert not others & set(train) and not others & set(evaluate)
+    assert {"format", "stats", "preview", "benchmark"} <= set(data) and "bench" not in data
+    assert "bench" in bench and not {"format", "stats", "preview", "benchmark", "train", "model"} & set(bench)
+    # model=tiny selects its recipe (train=tiny: the paper's with a CPU-sized schedule), other models the paper's
+    assert train.train.lr == 3.0e-3 and train.train.weight_decay == 0.0
+    assert compose_train(["model=qwen3vl_8b", "model.path=/ckpt"]).train.lr == 1.0e-4
+
+
+def test_trainers_extend_the_default():
+    from omegaconf import OmegaConf
+
+    def trainer(*o):
+        return OmegaConf.to_container(compose_train(list(o)).trainer)
+
+    base = {k: v for k, v in trainer().items() if k not in ("accelerator", "precision")}
+    for t in ("gpu", "ddp", "fsdp"):
+        tr = trainer(f"trainer={t}")
+        assert tr["accelerator"] == "gpu" and tr["precision"] == "bf16-mixed"
+        assert {k: v for k, v in tr.items() if k in base and k != "devices"} == {k: v for k, v in base.items() if k != "devices"}
+
+
+def test_rows_sweeper_zips_rows_and_crosses_params():
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from hydra_plugins.dbfly_rows_sweeper import RowsSweeper
+
+    sw = RowsSweeper(rows=["job=random", "variant=wo_vgsd train.lr=0.1"])
+    jobs = sw.split_arguments(OverridesParser.create().parse_overrides(["seed=42,1", "eval.max_steps=3"]), None)[0]
+    assert jobs == [["job=random", "seed=42", "eval.max_steps=3"], ["job=random", "seed=1", "eval.max_steps=3"],
+                    ["variant=wo_vgsd", "train.lr=0.1", "seed=42", "eval.max_steps=3"],
+                    ["variant=wo_vgsd", "train.lr=0.1", "seed=1", "eval.max_steps=3"]]
+    assert len(sw.split_arguments([], 3)) == 1 and RowsSweeper().split_arguments([], None) == [[[]]]
+
+
 def test_learner_levers_and_embedded_ablation_studies():
     from dbfly.report.tables import STUDIES
 
     cfg = compose_train(["experiment=learner_levers"])
-    assert set(str(cfg.hydra.sweeper.params["+job"]).split(",")) == {k for k, *_ in STUDIES["learner_levers"]}
+    assert set(study_rows(cfg)) == {k for k, *_ in STUDIES["learner_levers"]}
     assert str(cfg.hydra.sweeper.params["seed"]).split(",") == ["42", "1", "2"]
     cfg = compose_train(["experiment=embedded_ablation"])
-    jobs = set(str(cfg.hydra.sweeper.params["+job"]).split(","))
+    jobs = set(study_rows(cfg))
     variants = {"full", "wo_vgsd", "wo_smdc", "wo_corr", "wo_stop", "wo_s", "wo_cv", "wo_cvs"}
     assert variants | {"random", "fixed", "zero_shot", "traveluav_style", "dg3vln_style"} == jobs
     assert len(str(cfg.hydra.sweeper.params["seed"]).split(",")) >= 2
@@ -73,7 +144,7 @@ def test_paper_studies_cover_the_paper_rows():
 
     for study in ("table2_comparison", "table3_ablation", "table4_sampling"):
         cfg = compose_train([f"experiment={study}"])
-        ours = set(str(cfg.hydra.sweeper.params["+job"]).split(","))
+        ours = set(study_rows(cfg))
         assert ours == {k for k, *_ in STUDIES[study] if k is not None}
 
 

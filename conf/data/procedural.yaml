@@ -1,6 +1,6 @@
 # The embedded procedural benchmark, written in the UAV-VLN-FOV layout.
 name: procedural
-root: ${paths.data_dir}/procedural_${benchmark.name}
+root: ${paths.data_dir}/procedural_${oc.select:benchmark.name,small}  # dbfly-data generate benchmark=NAME writes here
 split: train  # train | test | unobject | unscene | all (the three test splits)
 meta_dir: null  # default <root>/meta
 skip_invalid: false  # true: skip corrupt episodes, counted and reported

@@ -1,7 +1,7 @@
 # The real UAV-VLN-FOV dataset on disk (PROTOCOL.md section 5): images are the stored PNGs.
 name: uav_vln_fov
 root: ${paths.data_dir}/UAV-VLN-FOV
-split: train
+split: train  # train | test | unobject | unscene | all (the three test splits), or a comma list
 meta_dir: null
 skip_invalid: false
 # the rebalancing draw (paper section 5.1: seed 42), the held-out validation slice and any sample cap:

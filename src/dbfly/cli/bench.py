@@ -26,7 +26,8 @@ def _tiny_model_size() -> dict:
 
     from .common import CONFIG_DIR
 
-    tiny = OmegaConf.load(Path(CONFIG_DIR) / "model" / "tiny.yaml").model
+    tiny = OmegaConf.load(Path(CONFIG_DIR) / "model" / "tiny.yaml")
+    tiny = tiny.model if "model" in tiny else tiny  # the group file (package model) or an old _global_ one
     return {"size": OmegaConf.to_container(tiny.size), "image_size": int(tiny.image_size)}
 
 
@@ -65,7 +66,7 @@ def task(cfg: DictConfig):
 
 
 def main() -> None:
-    run_hydra(task, sys.argv[1:], "dbfly-bench", ["command=bench"])
+    run_hydra(task, sys.argv[1:], "dbfly-bench", ["command=bench"], config_name="bench_app")
 
 
 if __name__ == "__main__":

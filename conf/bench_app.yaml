@@ -1,0 +1,33 @@
+# dbfly-bench: performance benchmarks (suites below; README "Benchmarks").
+defaults:
+  - base
+  - _self_
+
+bench:
+  suites: [labelling, render, generate, rollout, model]
+  model_dir: null  # model suite: a trained model directory (e.g. RUN/model); null: the tiny model, briefly trained
+  gpu:  # gpu suite (not in the default list): Qwen3-VL-8B architecture, random weights, LoRA step + batched decision
+    device: cuda
+    dtype: bfloat16
+    image_size: 448  # 196 visual tokens per image
+    prompt_tokens: 360  # our full-variant prompt's text tokens under the Qwen tokenizer (about)
+    answer_tokens: 160  # a four-decimal answer with digits as single tokens (about)
+    decision_batch: 8
+    activation_checkpointing: false
+    text: {}  # overrides of the text config (e.g. a smaller model for a CPU check)
+    vision: {}
+  vision:  # vision suite (not in the default list): the tiny model learning to see a red square
+    inits: [random, lowpass]
+    seeds: [0, 1, 2]
+    steps: 400
+    eval_every: 100
+    colours: [[200, 30, 30]]
+    lrs: [3.0e-3, 1.0e-3]  # side by side: the tiny recipe's fine-tuning lr and the pretraining's
+    tasks: [colour]  # colour: "is the red car visible?" | binding: the question names 1 of 4 colours, a distractor square is always there
+  serve:  # serve suite (not in the default list): dbfly-serve of the tiny model (random weights) on loopback
+    clients: 8  # concurrent clients, against dynamic batching (max_batch = clients) and one request at a time
+    requests_per_client: 4
+    max_wait_ms: 50.0  # serve.max_wait_ms
+    max_new_tokens: 256  # constrained decoding: full answers
+    overhead_requests: 8  # per view size / encoding, one client
+    threads: 1  # torch threads (the same for both modes)
