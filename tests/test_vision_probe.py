@@ -28,3 +28,25 @@ def test_bench_vision_reports_every_trial_and_its_curve():
     assert all(t["lr"] == 3e-3 for t in r["trials"])
     s = r["summary"]["random lr 0.003 rgb(200, 30, 30)"]
     assert s["final_accuracy"] == [r["trials"][0]["final_accuracy"]] and YES != NO
+
+
+def test_binding_views_always_hold_a_distractor_and_the_named_colour_only_when_present():
+    from dbfly.bench.vision_probe import BINDING_COLOURS, binding_views
+
+    rng = np.random.default_rng(1)
+    for named in BINDING_COLOURS:
+        for present in (True, False):
+            front, _ = binding_views(rng, 64, (8, 10), named, present)
+            counts = {c: int(np.all(front == np.array(rgb), -1).sum()) for c, rgb in BINDING_COLOURS.items()}
+            assert (64 <= counts[named] <= 100) if present else counts[named] == 0
+            others = [c for c in counts if c != named and counts[c]]
+            assert len(others) == 1 and 64 <= counts[others[0]] <= 100  # one distractor square, never overlapped
+            if present:  # the two squares sit in different halves of the view
+                cols = {c: np.nonzero(np.all(front == np.array(BINDING_COLOURS[c]), -1))[1] for c in (named, others[0])}
+                assert (cols[named].max() < 32) != (cols[others[0]].max() < 32)
+
+
+def test_binding_task_summary_is_named():
+    r = bench_vision(inits=("lowpass",), seeds=(0,), steps=1, eval_every=1, n_eval=2, batch_size=2, image_size=64,
+                     size=TINY, tasks=("binding",))
+    assert list(r["summary"]) == ["lowpass lr 0.003 binding (4 colours, a distractor)"] and r["trials"][0]["task"] == "binding"

@@ -23,6 +23,10 @@ from ..model.pretrain_data import pretrain_messages
 
 QUESTION = "Is the red car visible?"
 YES, NO = "yes, in the front view.", "no."
+# task "binding": the question names one of these colours; a square of another colour is always there,
+# so the answer needs the colour word bound to the pixels, not "is there a square"
+BINDING_COLOURS = {"red": (200, 30, 30), "green": (30, 170, 40), "blue": (30, 50, 200), "yellow": (220, 200, 40)}
+TASKS = ("colour", "binding")
 
 
 def probe_views(rng: np.random.Generator, size: int, colour, square: tuple[int, int], present: bool) -> list[np.ndarray]:
@@ -35,17 +39,37 @@ def probe_views(rng: np.random.Generator, size: int, colour, square: tuple[int, 
     return [v, v]
 
 
-def _example(processor, rng, size, colour, square, train: bool):
+def binding_views(rng: np.random.Generator, size: int, square: tuple[int, int], named: str,
+                  present: bool) -> list[np.ndarray]:
+    """Grey ground with a distractor square of another colour in one half, and the named colour's
+    square in the other half if present."""
+    v = np.clip(110 + rng.integers(-25, 25, (size, size, 3)), 0, 255).astype(np.uint8)
+    others = [c for c in BINDING_COLOURS if c != named]
+    colours = [BINDING_COLOURS[others[int(rng.integers(len(others)))]]] + ([BINDING_COLOURS[named]] if present else [])
+    halves = rng.permutation(2)
+    half = size // 2
+    for colour, h in zip(colours, halves):
+        s = int(rng.integers(square[0], min(square[1], half - 1) + 1))
+        i, j = int(rng.integers(0, size - s)), int(h * half + rng.integers(0, half - s))
+        v[i:i + s, j:j + s] = colour
+    return [v, v]
+
+
+def _example(processor, rng, size, colour, square, train: bool, task: str = "colour"):
     from ..model.encoding import encode_example
 
     present = bool(rng.random() < 0.5)
     a = YES if present else NO
-    ex = encode_example(processor, pretrain_messages(QUESTION, a if train else None),
-                        probe_views(rng, size, colour, square, present), train=train)
+    if task == "binding":
+        named = list(BINDING_COLOURS)[int(rng.integers(len(BINDING_COLOURS)))]
+        question, views = f"Is the {named} car visible?", binding_views(rng, size, square, named, present)
+    else:
+        question, views = QUESTION, probe_views(rng, size, colour, square, present)
+    ex = encode_example(processor, pretrain_messages(question, a if train else None), views, train=train)
     return ex, a
 
 
-def _accuracy(model, processor, rng, size, colour, square, n: int) -> float:
+def _accuracy(model, processor, rng, size, colour, square, n: int, task: str = "colour") -> float:
     import torch
 
     from ..model.encoding import Collator
@@ -54,7 +78,8 @@ def _accuracy(model, processor, rng, size, colour, square, n: int) -> float:
     ok = 0
     with torch.no_grad():
         for i in range(0, n, 16):
-            batch = [_example(processor, rng, size, colour, square, train=False) for _ in range(min(16, n - i))]
+            batch = [_example(processor, rng, size, colour, square, train=False, task=task)
+                     for _ in range(min(16, n - i))]
             inputs = col([e for e, _ in batch])
             out = model.generate(**inputs, max_new_tokens=10, do_sample=False)
             texts = processor.tokenizer.batch_decode(out[:, inputs["input_ids"].shape[1]:], skip_special_tokens=True)
@@ -64,8 +89,10 @@ def _accuracy(model, processor, rng, size, colour, square, n: int) -> float:
 
 def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 100, colour=(200, 30, 30),
                 square=(10, 64), image_size: int = 128, lr: float = 3e-3, batch_size: int = 16, n_eval: int = 96,
-                size: "dict | None" = None) -> dict:
+                size: "dict | None" = None, task: str = "colour") -> dict:
     """One model from scratch: held-out accuracy after every `eval_every` steps."""
+    if task not in TASKS:
+        raise ValueError(f"bench.vision task {task!r}: one of {TASKS}")
     import torch
 
     from ..model.encoding import Collator
@@ -84,30 +111,34 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
     curve, t0 = [], time.perf_counter()
     for step in range(1, steps + 1):
         model.train()
-        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, square, True)[0]
+        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, square, True, task)[0]
                                        for _ in range(batch_size)]))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
         if step % eval_every == 0:
             model.eval()
-            acc = _accuracy(model, processor, np.random.default_rng([seed, 0xE7A1]), image_size, colour, square, n_eval)
+            acc = _accuracy(model, processor, np.random.default_rng([seed, 0xE7A1]), image_size, colour, square, n_eval,
+                            task)
             curve.append({"step": step, "accuracy": acc, "loss": round(float(loss), 4)})
-    return {"patch_init": patch_init, "seed": seed, "colour": list(colour), "curve": curve,
+    return {"patch_init": patch_init, "seed": seed, "colour": list(colour), "task": task, "curve": curve,
             "final_accuracy": curve[-1]["accuracy"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
 
 
 def bench_vision(inits=("random", "lowpass"), seeds=(0, 1, 2), steps: int = 400, colours=((200, 30, 30),),
-                 lrs=(3e-3,), **kw) -> dict:
-    """Every (colour, lr, init, seed) trial, interleaved by seed so that machine load hits the settings alike."""
-    trials = [dict(probe_trial(init, seed, steps=steps, colour=tuple(c), lr=float(lr), **kw), lr=float(lr))
-              for c in colours for lr in lrs for seed in seeds for init in inits]
+                 lrs=(3e-3,), tasks=("colour",), **kw) -> dict:
+    """Every (task, colour, lr, init, seed) trial, interleaved by seed so that machine load hits the
+    settings alike. The binding task names its own colours (``colours`` applies to "colour")."""
+    grid = [(task, c) for task in tasks for c in (colours if task == "colour" else ((0, 0, 0),))]
+    trials = [dict(probe_trial(init, seed, steps=steps, colour=tuple(c), lr=float(lr), task=task, **kw), lr=float(lr))
+              for task, c in grid for lr in lrs for seed in seeds for init in inits]
     summary = {}
-    for c in colours:
+    for task, c in grid:
         for lr in lrs:
             for init in inits:
-                accs = [t["final_accuracy"] for t in trials
-                        if t["patch_init"] == init and t["colour"] == list(c) and t["lr"] == float(lr)]
-                summary[f"{init} lr {float(lr):g} rgb{tuple(c)}"] = {
+                accs = [t["final_accuracy"] for t in trials if t["patch_init"] == init and t["colour"] == list(c)
+                        and t["lr"] == float(lr) and t["task"] == task]
+                name = f"rgb{tuple(c)}" if task == "colour" else "binding (4 colours, a distractor)"
+                summary[f"{init} lr {float(lr):g} {name}"] = {
                     "final_accuracy": accs, "mean": float(np.mean(accs)), "learnt (>= 90%)": int(sum(a >= 0.9 for a in accs))}
     return {"steps": steps, "seeds": list(seeds), "summary": summary, "trials": trials}
