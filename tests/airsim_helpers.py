@@ -5,7 +5,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from dbfly.data import uav_vln_fov as ds
+from dbfly.data import uav_vln_fov_writer as dw
 from dbfly.data.episode import Episode
 from dbfly.geometry import yaw_to_quat
 from dbfly.sim.airsim.connection import close_rpc_client
@@ -30,8 +30,8 @@ def straight_episode(i: int, scene: str, split: str = "test", length: int = 30) 
 def write_dataset(root, scenes=("CityA",), per_scene=2, split="test", length=30):
     eps = [straight_episode(i, sc, split, length) for sc in scenes for i in range(per_scene)]
     for ep in eps:
-        ds.write_episode(root, ep)
-    ds.write_meta(root, {ep.id: ep.raw_instruction for ep in eps})
+        dw.write_episode(root, ep)
+    dw.write_meta(root, {ep.id: ep.raw_instruction for ep in eps})
     # the spawn-area file by hand (not through the writer): [0:3] min, [3:6] max, [6:9] euler,
     # [9:12] object position, [12:16] w,x,y,z, [16] asset, [17] scale
     row = [TARGET[0] - 1, TARGET[1] - 1, TARGET[2] - 0.5, TARGET[0] + 1, TARGET[1] + 1, TARGET[2] + 0.5,

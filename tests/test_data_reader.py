@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dbfly.data import uav_vln_fov as ds
+from dbfly.data import uav_vln_fov_writer as dw
 from dbfly.data.episode import Episode
 from dbfly.data.errors import SKIP_REASONS, DatasetError, LoadReport
 from dbfly.data.instructions import make_instruction
@@ -98,8 +99,8 @@ def dataset(tmp_path):
            for i in range(6)]
     recs = [_record([19.0 + i, 2.0, -1.5], [20.5 + i, 3.2, -0.9]) for i in range(4)]
     for ep in eps:
-        ds.write_episode(root, ep)
-    ds.write_meta(root, {ep.id: ep.raw_instruction for ep in eps}, {"SceneA": recs})
+        dw.write_episode(root, ep)
+    dw.write_meta(root, {ep.id: ep.raw_instruction for ep in eps}, {"SceneA": recs})
     return root, eps, recs
 
 
@@ -125,7 +126,7 @@ def test_round_trip(dataset):
     assert rep.warnings["target_fallback"] == 2 and rep.warnings["no_cue"] == 0
     assert set(rep.as_dict()["skipped"]) >= set(SKIP_REASONS) and "loaded 6" in rep.summary()
     # write what was read: same files' content
-    ds.write_episode(root / "copy", loaded[0])
+    dw.write_episode(root / "copy", loaded[0])
     again = ds.load_episodes(root / "copy", "test", meta_dir=root / "meta")[0]
     np.testing.assert_array_equal(again.target_position, loaded[0].target_position)
 
@@ -217,8 +218,8 @@ def test_skip_invalid_counts_each_reason(tmp_path):
     kinds = sorted(CORRUPTIONS)
     eps = [_episode(i, "SceneA") for i in range(len(kinds) + 5)]
     for ep in eps:
-        ds.write_episode(root, ep)
-    ds.write_meta(root, {ep.id: ep.raw_instruction for ep in eps})
+        dw.write_episode(root, ep)
+    dw.write_meta(root, {ep.id: ep.raw_instruction for ep in eps})
     for ep, kind in zip(eps, kinds):
         CORRUPTIONS[kind][0](root / "test" / "SceneA" / ep.id)
     n = len(kinds)
@@ -254,12 +255,12 @@ def test_frame_images_and_renderer(tmp_path):
     ep = _episode(0, "SceneA", n=3)
     rng = np.random.default_rng(1)
     images = [tuple(rng.integers(0, 256, (8, 10, 3), dtype=np.uint8) for _ in range(2)) for _ in range(3)]
-    ds.write_episode(tmp_path, ep, images=images)
+    dw.write_episode(tmp_path, ep, images=images)
     ep2 = _episode(1, "SceneA", n=3)
-    ds.write_episode(tmp_path, ep2, scene_json={"objects": []}, write_log=False)
+    dw.write_episode(tmp_path, ep2, scene_json={"objects": []}, write_log=False)
     ep3 = _episode(2, "SceneA", n=3)
-    ds.write_episode(tmp_path, ep3)
-    ds.write_meta(tmp_path, {e.id: e.raw_instruction for e in (ep, ep2, ep3)})
+    dw.write_episode(tmp_path, ep3)
+    dw.write_meta(tmp_path, {e.id: e.raw_instruction for e in (ep, ep2, ep3)})
     a, b, c = ds.load_episodes(tmp_path, "test")
     front, down = ds.load_frame_images(a, 2)
     np.testing.assert_array_equal(front, images[2][0])
@@ -284,7 +285,7 @@ def test_writer_refuses_invalid_episodes(tmp_path):
     ep = _episode(0, "SceneA")
     ep.orientations[1] = 0.0
     with pytest.raises(DatasetError, match="zero norm"):
-        ds.write_episode(tmp_path, ep)
+        dw.write_episode(tmp_path, ep)
     ep = _episode(0, "SceneA")
     with pytest.raises(ValueError, match="image pairs"):
-        ds.write_episode(tmp_path, ep, images=[])
+        dw.write_episode(tmp_path, ep, images=[])

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from dbfly.data import uav_vln_fov as ds
+from dbfly.data import uav_vln_fov_writer as dw
 from dbfly.data.episode import Episode
 from dbfly.data.errors import SKIP_REASONS, SPAWN_RECORD_REASONS, DatasetError
 from dbfly.data.instructions import make_instruction
@@ -44,8 +45,8 @@ def _write(root: Path, eps: list[Episode], images: bool = False, scenes=("SceneA
     for ep in eps:
         views = [tuple(rng.integers(0, 256, (8, 10, 3), dtype=np.uint8) for _ in range(2))
                  for _ in range(ep.num_frames)] if images else None
-        ds.write_episode(root, ep, images=views)
-    ds.write_meta(root, {ep.id: ep.raw_instruction for ep in eps}, {s: _records() for s in scenes})
+        dw.write_episode(root, ep, images=views)
+    dw.write_meta(root, {ep.id: ep.raw_instruction for ep in eps}, {s: _records() for s in scenes})
     return root
 
 
@@ -197,8 +198,8 @@ def test_truncated_scene_json_is_a_named_dataset_error(tmp_path):
     eps = [_episode(i, "SceneA", n=3) for i in range(2)]
     root = tmp_path / "ds"
     for ep in eps:
-        ds.write_episode(root, ep, scene_json={"objects": [], "scene_name": "SceneA"}, write_log=False)
-    ds.write_meta(root, {ep.id: ep.raw_instruction for ep in eps}, {"SceneA": _records()})
+        dw.write_episode(root, ep, scene_json={"objects": [], "scene_name": "SceneA"}, write_log=False)
+    dw.write_meta(root, {ep.id: ep.raw_instruction for ep in eps}, {"SceneA": _records()})
     scene = root / "test" / "SceneA" / "ep-0001" / "scene.json"
     scene.write_text(scene.read_text()[:20])
     err = _load_error(root)

@@ -12,6 +12,7 @@ from PIL import Image
 
 from dbfly.data import load_episodes
 from dbfly.data import uav_vln_fov as ds
+from dbfly.data import uav_vln_fov_writer as dw
 from dbfly.data.export import export_llamafactory
 from dbfly.data.samples import build_samples
 from dbfly.model.datamodule import sample_messages
@@ -33,7 +34,7 @@ def stored(tiny_bench, tmp_path_factory):
     root = tmp_path_factory.mktemp("stored")
     shutil.copytree(tiny_bench / "meta", root / "meta")
     for ep in load_episodes(tiny_bench, "test")[:2]:
-        ds.write_episode(root, ep, images=[ds.load_frame_images(ep, t) for t in range(ep.num_frames)])
+        dw.write_episode(root, ep, images=[ds.load_frame_images(ep, t) for t in range(ep.num_frames)])
     return root
 
 

@@ -20,6 +20,15 @@ _ENUMS: dict[str, tuple[str, ...]] = {
 WAYPOINTS_KEY = "waypoints_body"
 
 
+def _xgr():
+    try:
+        import xgrammar
+    except ImportError as e:  # pragma: no cover - depends on the environment
+        raise ImportError("constrained decoding needs xgrammar: pip install 'dbfly[constrained]' "
+                          "(or pip install xgrammar)") from e
+    return xgrammar
+
+
 def _lit(s: str) -> str:
     """An EBNF string literal (JSON escaping is a subset of what xgrammar's EBNF reads)."""
     return json.dumps(s)

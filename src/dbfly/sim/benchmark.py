@@ -20,7 +20,7 @@ import numpy as np
 from ..data.episode import Episode
 from ..data.instructions import make_instruction, parse_instruction
 from ..data.spawnarea import SpawnRecord
-from ..data.uav_vln_fov import write_episode, write_meta
+from ..data.uav_vln_fov_writer import write_episode, write_meta
 from ..deliberation.decision_chain import target_direction
 from ..deliberation.presets import PAPER
 from ..vocab import DIRECTIONS, SPLITS
