@@ -52,10 +52,13 @@ def sim_factory(cfg: DictConfig, timing: Counter | None = None):
     return lambda: instantiate(sim_cfg, **extra)
 
 
-def model_identity(cfg: DictConfig, weights: str | None = None) -> dict | None:
-    """Content hashes of the evaluated weights: a trained job's export, or model.path (+ adapter)."""
+def model_identity(cfg: DictConfig, weights: str | None = None, policy=None) -> dict | None:
+    """Content hashes of the evaluated weights: a trained job's export, or model.path (+ adapter);
+    a policy that lives elsewhere (policy=remote) names what it serves through its ``identity()``."""
     from .run_guard import weights_identity
 
+    if policy is not None and callable(getattr(policy, "identity", None)):
+        return policy.identity()
     if cfg.policy.name != "vlm":
         return None
     if weights:
@@ -93,7 +96,7 @@ def evaluate_from_config(cfg: DictConfig, policy, out: str | Path, splits: "list
     handed down by the app; `fingerprint` stores the run's (weights: a trained job's export)."""
     splits = list(splits) if splits is not None else resolve_splits(cfg.data.split)
     settings = settings or build_settings(cfg)
-    fp = run_fingerprint(cfg, splits, model_identity(cfg, weights)) if fingerprint else None
+    fp = run_fingerprint(cfg, splits, model_identity(cfg, weights, policy)) if fingerprint else None
     return evaluate(policy, sim_factory(cfg), cfg.data.root, splits, out, settings, thresholds=label_thresholds(cfg),
                     skip_invalid=bool(cfg.data.skip_invalid), meta_dir=cfg.data.meta_dir,
                     progress=bool(cfg.eval.progress) if progress is None else progress, protocol=cfg.eval.protocol,

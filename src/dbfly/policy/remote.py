@@ -237,6 +237,13 @@ class RemotePolicy:
             raise RemoteHandshakeError(f"the server's model takes {size} px views, this run renders {self.render_size} px "
                                        f"(set policy.render_size={size})")
 
+    def identity(self) -> dict:
+        """What the server says it serves (policy, variant, model name and content revision, decoding):
+        part of the run's fingerprint, so a resume against another served model is refused."""
+        meta = self.client.handshake or {}
+        return {"served": {k: meta.get(k) for k in ("policy", "variant", "model", "image_size", "decoding",
+                                                   "max_new_tokens")}}
+
     def reset(self, episodes) -> None:
         pass  # stateless on the wire: the server resets an episode on its step 0
 
