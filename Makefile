@@ -36,6 +36,7 @@ demo: setup
 	@echo "A Rerun recording: $(VENV)/bin/rerun $$(ls $(DEMO_DIR)/sweep/*/recordings/test/*.rrd | head -1)"
 
 test: setup
+	$(VENV)/bin/ruff check src tests examples
 	$(PY) -m pytest
 
 bench: setup

@@ -188,7 +188,7 @@ def test_dbfly_data_stats_labels_a_uav_vln_fov_training_split(tmp_path):
     import sys
 
     root = tmp_path / "dataset"
-    eps = write_dataset(root, scenes=("CityA", "CityB"), per_scene=2, split="train", length=30)
+    write_dataset(root, scenes=("CityA", "CityB"), per_scene=2, split="train", length=30)
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.data", "stats", "data=uav_vln_fov", f"data.root={root}",
                         "data.split=train", f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]

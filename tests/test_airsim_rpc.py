@@ -4,7 +4,7 @@ import os
 
 import msgpackrpc
 import pytest
-from airsim_helpers import Control, fake_process, write_dataset
+from airsim_helpers import fake_process, write_dataset
 
 from dbfly.data.uav_vln_fov import load_episodes
 from dbfly.sim.airsim import AirSimFactory, AirSimSettings

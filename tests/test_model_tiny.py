@@ -242,16 +242,16 @@ def test_label_masking_token_by_token(processor, variant):
     ex, ans = _example(processor, np.random.default_rng(2), variant=variant)
     ids, labels = ex["input_ids"].tolist(), ex["labels"].tolist()
     assert len(ids) == len(labels) == int(ex["attention_mask"].sum())
-    sup = [i for i, l in enumerate(labels) if l != IGNORE_INDEX]
+    sup = [i for i, lab in enumerate(labels) if lab != IGNORE_INDEX]
     first, last = sup[0], sup[-1]
     assert sup == list(range(first, last + 1))  # one contiguous span
     assert all(labels[i] == ids[i] for i in sup)
-    assert all(l == IGNORE_INDEX for l in labels[:first])
+    assert all(lab == IGNORE_INDEX for lab in labels[:first])
     assert tok.decode(ids[first:last + 1]) == ans + "<|im_end|>"
     assert ids[last] == tok.convert_tokens_to_ids("<|im_end|>")
     assert tok.decode(ids[:first]).endswith("<|im_end|>\n<|im_start|>assistant\n")
     # everything after the closing <|im_end|> (the template's newline) is not supervised
-    assert tok.decode(ids[last + 1:]) == "\n" and all(l == IGNORE_INDEX for l in labels[last + 1:])
+    assert tok.decode(ids[last + 1:]) == "\n" and all(lab == IGNORE_INDEX for lab in labels[last + 1:])
     # the prompt part equals the generation-time encoding of the same conversation
     msgs = build_messages(INSTRUCTIONS[0], "front", "corridor_centered", variant)
     gen = encode_example(processor, msgs, _views(np.random.default_rng(0)), train=False)

@@ -1,7 +1,6 @@
 """The experiment platform: every study and variant composes; the demo's path (a multirun with
 an MLflow parent run and nested job runs, then the report) end to end in the smoke setting."""
 import json
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -40,7 +39,6 @@ def test_every_experiment_composes(experiment):
     cfg = compose_train([f"experiment={experiment}"])
     assert cfg.study == experiment
     assert cfg.hydra.mode.name == "MULTIRUN"
-    params = cfg.hydra.sweeper.params
     if experiment != "optuna_search":
         assert set(study_rows(cfg)) <= set(JOBS) | set(VARIANT_FILES)
         for row in getattr(cfg.hydra.sweeper, "rows", None) or []:  # each row composes, named as its job

@@ -195,7 +195,7 @@ def test_two_threads_write_separate_files(tmp_path):
     def work(path, record, frames):
         try:
             record_episode(path, record, world=world, frames=frames, blueprint=False)
-        except BaseException as e:  # pragma: no cover - reported below
+        except BaseException as e:  # noqa: BLE001 - pragma: no cover - reported below
             errors.append(e)
 
     threads = [threading.Thread(target=work, args=job) for job in jobs]

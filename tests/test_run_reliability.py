@@ -1,12 +1,10 @@
 """Issue 13, runs and records: nothing silently wrong, nothing lost (one test per probe)."""
 import json
 import math
-import os
 import shutil
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest

@@ -8,13 +8,13 @@ import time
 
 import msgpack
 import pytest
-from serve_helpers import MAX, SlowPolicy, act_msg, ask, item, raw_ws, running_server
+from serve_helpers import SlowPolicy, act_msg, ask, item, raw_ws, running_server
 
 from dbfly.evaluation.rollout import EvalSettings
 from dbfly.evaluation.runner import evaluate
 from dbfly.policy.baselines import FixedPolicy
 from dbfly.policy.remote import RemotePolicy
-from dbfly.policy.wire import pack, unpack
+from dbfly.policy.wire import pack
 from dbfly.serve.served import ServedPolicy
 from dbfly.serve.server import PolicyServer, ServeSettings
 from dbfly.sim.procedural import ProceduralSimulator

@@ -381,7 +381,10 @@ def format_table(metrics_by_split, splits=EVAL_SPLITS) -> str:
 
     def render(header, body):
         w = [max(len(r[i]) for r in [header] + body) for i in range(len(header))]
-        fmt = lambda r: "  ".join(c.ljust(w[i]) if i == 0 else c.rjust(w[i]) for i, c in enumerate(r))
+
+        def fmt(r):
+            return "  ".join(c.ljust(w[i]) if i == 0 else c.rjust(w[i]) for i, c in enumerate(r))
+
         return [fmt(header), "  ".join("-" * x for x in w)] + [fmt(r) for r in body]
 
     lines = render(head, rows) + [""] + render(
