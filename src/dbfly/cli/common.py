@@ -11,15 +11,17 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "conf")
 log = logging.getLogger("dbfly")
 
 
-def split_command(argv: list[str], commands: tuple[str, ...], prog: str) -> tuple[str | None, list[str]]:
-    """`prog CMD overrides...` -> (CMD, overrides); Hydra's own flags pass through."""
+def split_command(argv: list[str], commands: tuple[str, ...], prog: str,
+                  default: str | None = None) -> tuple[str | None, list[str]]:
+    """`prog [CMD] overrides...` -> (CMD or `default`, overrides); Hydra's own flags pass through.
+    Every app with subcommands parses them here (dbfly-data, dbfly-eval, dbfly-train)."""
     args = argv[1:]
     if args and not args[0].startswith("-") and "=" not in args[0]:
         cmd = args.pop(0)
         if cmd not in commands:
             sys.exit(f"{prog}: unknown command {cmd!r}; expected one of: {', '.join(commands)}")
         return cmd, args
-    return None, args
+    return default, args
 
 
 def run_hydra(task: Callable, argv_rest: list[str], prog: str, extra_overrides: list[str],

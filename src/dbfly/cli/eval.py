@@ -13,7 +13,7 @@ import sys
 
 from omegaconf import DictConfig, OmegaConf
 
-from .common import run_dir, run_hydra, write_json
+from .common import run_dir, run_hydra, split_command, write_json
 
 
 def write_policy_stats(policy, out) -> None:
@@ -88,11 +88,11 @@ def compare(cfg: DictConfig, out):
     return res
 
 
+COMMANDS = ("evaluate", "metrics", "compare")
+
+
 def main() -> None:
-    args = sys.argv[1:]
-    cmd = "evaluate"
-    if args and args[0] in ("evaluate", "metrics", "compare"):
-        cmd = args.pop(0)
+    cmd, args = split_command(sys.argv, COMMANDS, "dbfly-eval", default="evaluate")
     run_hydra(task, args, "dbfly-eval", [f"command={cmd}"], config_name="eval_app")
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from ..vocab import resolve_splits
-from .common import install_renderer, log, run_dir, run_hydra, sampling_seed, write_json
+from .common import install_renderer, log, run_dir, run_hydra, sampling_seed, split_command, write_json
 
 
 def export_weights(module, processor, out: Path, finetune: str) -> Path:
@@ -228,11 +228,11 @@ def task(cfg: DictConfig):
     return {"train": cmd_train, "merge": cmd_merge, "pretrain": cmd_pretrain}[cfg.command](cfg)
 
 
+COMMANDS = ("train", "merge", "pretrain")
+
+
 def main() -> None:
-    args = sys.argv[1:]
-    cmd = "train"
-    if args and args[0] in ("train", "merge", "pretrain"):
-        cmd = args.pop(0)
+    cmd, args = split_command(sys.argv, COMMANDS, "dbfly-train", default="train")
     run_hydra(task, args, "dbfly-train", [f"command={cmd}"], config_name="train_app")
 
 
