@@ -172,13 +172,13 @@ def test_every_grammar_output_parses(tok, variant):
     """Random walks over the allowed tokens: each finished text parses with parse_ok."""
     c = AnswerConstraint(tok, variant)
     gen = torch.Generator().manual_seed(1)
-    bitmask = C._xgr().allocate_token_bitmask(1, c.vocab_size)
+    bitmask = C.xgrammar_lib().allocate_token_bitmask(1, c.vocab_size)
     for _ in range(3):
         m = c.new_matcher()
         ids = []
         while not m.is_terminated():
             m.fill_next_token_bitmask(bitmask, 0)
-            allowed = torch.nonzero(C._unpack(bitmask[0], c.vocab_size)).flatten()
+            allowed = torch.nonzero(C.unpack_mask(bitmask[0], c.vocab_size)).flatten()
             t = int(allowed[torch.randint(len(allowed), (1,), generator=gen)])
             assert m.accept_token(t)
             ids.append(t)

@@ -30,7 +30,8 @@ from typing import Any, Iterable, Sequence
 
 from dbfly.variants import Variant, get_variant
 
-from .grammar import _allowed_ids, _is_literal, _pack, _unpack, _xgr, answer_grammar, jump_forward_text  # noqa: F401
+from .grammar import (allowed_ids, answer_grammar, is_literal, jump_forward_text, pack_ids, unpack_mask,  # noqa: F401
+                      xgrammar_lib)
 from .logits import GrammarLogitsProcessor, forced_fraction, token_stats  # noqa: F401
 
 __all__ = [
@@ -97,7 +98,7 @@ class AnswerConstraint:
     def __init__(self, tokenizer, variant: "str | Variant", *, decimals: int = 4, max_int_digits: int = 2,
                  end_token_ids: "int | Sequence[int] | None" = None, vocab_size: "int | None" = None,
                  backend: str = "auto"):
-        xgr = _xgr()
+        xgr = xgrammar_lib()
         self.tokenizer = tokenizer
         self.variant = get_variant(variant)
         self.decimals, self.max_int_digits = decimals, max_int_digits
@@ -136,7 +137,7 @@ class AnswerConstraint:
 
     def new_matcher(self):
         """A fresh xgrammar ``GrammarMatcher`` whose stop tokens are `end_token_ids`."""
-        return _xgr().GrammarMatcher(self.compiled, override_stop_tokens=list(self.end_token_ids))
+        return xgrammar_lib().GrammarMatcher(self.compiled, override_stop_tokens=list(self.end_token_ids))
 
     def new_matchers(self, batch_size: int) -> list:
         return [self.new_matcher() for _ in range(int(batch_size))]
@@ -167,7 +168,7 @@ class AnswerConstraint:
         forced / choice / single-option positions as the logits processor does; stops at the
         first rejected token or at termination (the rejected token is counted)."""
         m = self.new_matcher()
-        bitmask = _xgr().allocate_token_bitmask(1, self.vocab_size)
+        bitmask = xgrammar_lib().allocate_token_bitmask(1, self.vocab_size)
         ends = set(self.end_token_ids)
         forced = choice = single = n = 0
         rejected = None
@@ -176,11 +177,11 @@ class AnswerConstraint:
                 break
             t = int(t)
             m.fill_next_token_bitmask(bitmask, 0)
-            allowed = _allowed_ids(bitmask[0], self.vocab_size, limit=len(ends) + 1)
+            allowed = allowed_ids(bitmask[0], self.vocab_size, limit=len(ends) + 1)
             if len(allowed) == 1 or (allowed and set(allowed) <= ends):
                 forced += 1
                 single += 1
-            elif _is_literal(self.decoded_vocab, t, jump_forward_text(m)):
+            elif is_literal(self.decoded_vocab, t, jump_forward_text(m)):
                 forced += 1
             else:
                 choice += 1

@@ -20,7 +20,7 @@ _ENUMS: dict[str, tuple[str, ...]] = {
 WAYPOINTS_KEY = "waypoints_body"
 
 
-def _xgr():
+def xgrammar_lib():
     try:
         import xgrammar
     except ImportError as e:  # pragma: no cover - depends on the environment
@@ -78,13 +78,13 @@ def answer_grammar(variant: "str | Variant", decimals: int = 4, max_int_digits: 
 _SHIFTS = torch.arange(32, dtype=torch.int32)
 
 
-def _unpack(bitmask: torch.Tensor, vocab_size: int) -> torch.Tensor:
+def unpack_mask(bitmask: torch.Tensor, vocab_size: int) -> torch.Tensor:
     """(..., ceil(V/32)) int32 bitmask -> (..., V) bool."""
     bits = (bitmask.unsqueeze(-1) >> _SHIFTS) & 1
     return bits.reshape(*bitmask.shape[:-1], -1)[..., :vocab_size].bool()
 
 
-def _pack(token_ids: Sequence[int], n_words: int) -> torch.Tensor:
+def pack_ids(token_ids: Sequence[int], n_words: int) -> torch.Tensor:
     """A bitmask row (int32, n_words) allowing exactly `token_ids`."""
     words = [0] * n_words
     for t in token_ids:
@@ -92,13 +92,13 @@ def _pack(token_ids: Sequence[int], n_words: int) -> torch.Tensor:
     return torch.tensor([w - (1 << 32) if w >= (1 << 31) else w for w in words], dtype=torch.int32)
 
 
-def _allowed_ids(row_bitmask: torch.Tensor, vocab_size: int, limit: int) -> list[int]:
+def allowed_ids(row_bitmask: torch.Tensor, vocab_size: int, limit: int) -> list[int]:
     """Up to `limit` allowed token ids of one bitmask row."""
-    ids = torch.nonzero(_unpack(row_bitmask, vocab_size)).flatten()
+    ids = torch.nonzero(unpack_mask(row_bitmask, vocab_size)).flatten()
     return ids[:limit].tolist()
 
 
-def _is_literal(decoded_vocab: Sequence[bytes], token_id: int, jump_forward: str) -> bool:
+def is_literal(decoded_vocab: Sequence[bytes], token_id: int, jump_forward: str) -> bool:
     if not jump_forward or token_id < 0 or token_id >= len(decoded_vocab):
         return False
     b = decoded_vocab[token_id]

@@ -35,7 +35,7 @@ from typing import Sequence
 import torch
 from transformers import LogitsProcessor
 
-from .grammar import _is_literal, _pack, _unpack, _xgr, jump_forward_text
+from .grammar import is_literal, pack_ids, unpack_mask, xgrammar_lib, jump_forward_text
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -81,7 +81,7 @@ class GrammarLogitsProcessor(LogitsProcessor):
     supports_continuous_batching = False  # one matcher per fixed batch row
 
     def __init__(self, constraint, batch_size: int, prompt_length: "int | None" = None):
-        xgr = _xgr()
+        xgr = xgrammar_lib()
         self.constraint = constraint  # an AnswerConstraint (model/constrained.py)
         self.batch_size = int(batch_size)
         self.prompt_length = None if prompt_length is None else int(prompt_length)
@@ -97,7 +97,7 @@ class GrammarLogitsProcessor(LogitsProcessor):
         self._fed = [0] * self.batch_size  # generated tokens handled per row
         self._done = [False] * self.batch_size  # terminated or rejected: nothing more is fed
         self._pending: "list[str | None]" = [None] * self.batch_size  # forced text at a position not yet classified
-        self._end_only = _pack(self.end_token_ids, self.bitmask.shape[1])
+        self._end_only = pack_ids(self.end_token_ids, self.bitmask.shape[1])
         self.steps = 0
 
     def _is_forced(self, allowed_row: torch.Tensor, count: int) -> bool:
@@ -129,7 +129,7 @@ class GrammarLogitsProcessor(LogitsProcessor):
             return
         jf = self._pending[i]
         if jf is not None:
-            if _is_literal(self.constraint.decoded_vocab, token, jf):  # counted as a choice so far
+            if is_literal(self.constraint.decoded_vocab, token, jf):  # counted as a choice so far
                 self.choice_tokens[i] -= 1
                 self.forced_tokens[i] += 1
             self._pending[i] = None
@@ -156,7 +156,7 @@ class GrammarLogitsProcessor(LogitsProcessor):
                     self._feed(i, t)
 
     def __call__(self, input_ids: torch.LongTensor, scores: torch.FloatTensor) -> torch.FloatTensor:
-        xgr = _xgr()
+        xgr = xgrammar_lib()
         if input_ids.shape[0] != self.batch_size:
             raise RuntimeError(f"batch of {input_ids.shape[0]} rows, processor built for {self.batch_size} "
                                "(one GrammarLogitsProcessor per generate call; no beams)")
@@ -166,7 +166,7 @@ class GrammarLogitsProcessor(LogitsProcessor):
         for i in active:
             self.matchers[i].fill_next_token_bitmask(self.bitmask, i)
         if active:
-            allowed = _unpack(self.bitmask[active], self.vocab_size)
+            allowed = unpack_mask(self.bitmask[active], self.vocab_size)
             counts = allowed.sum(-1).tolist()
             for k, i in enumerate(active):
                 if self._is_forced(allowed[k], counts[k]):

@@ -11,7 +11,7 @@ import numpy as np
 from ..decision import Decision, stop_to_str
 from ..variants import Variant
 from ..vocab import FIELD_VALUES, N_WAYPOINTS, STOP_VALUES
-from .prompts import WAYPOINTS_KEY, _v, answer_keys
+from .prompts import WAYPOINTS_KEY, as_variant, answer_keys
 
 DEFAULT_MAX_ABS = 100.0  # metres; a body-frame coordinate beyond this is rejected
 
@@ -41,7 +41,7 @@ def serialize_answer(target_direction: "str | None", diagnosis: "str | None", ac
     exactly `decimals` decimals (negative zero printed as zero). Only the variant's fields
     appear (values of the others are ignored); a kept field must have a valid value.
     """
-    v = _v(variant)
+    v = as_variant(variant)
     if not isinstance(decimals, int) or decimals < 0:
         raise ValueError(f"decimals must be a non-negative int, got {decimals!r}")
     wp = np.asarray(waypoints_body, dtype=np.float64)
@@ -127,7 +127,7 @@ def parse_answer(text: str, variant: "str | Variant", *, max_abs: "float | None"
     waypoints, extra keys) in ``fallbacks``; ``reason`` is the first; ``parse_ok`` is True
     only when nothing was repaired. Fields the variant lacks are None.
     """
-    v = _v(variant)
+    v = as_variant(variant)
     raw = text if isinstance(text, str) else str(text)
     s = raw
     i = s.rfind("assistant")
@@ -217,7 +217,7 @@ def answer_json_schema(variant: "str | Variant", n_waypoints: int = N_WAYPOINTS,
     waypoints_body is an array of exactly `n_waypoints` arrays of exactly 3 numbers in
     [-max_abs, max_abs]; no additional properties.
     """
-    v = _v(variant)
+    v = as_variant(variant)
     props: dict[str, Any] = {}
     for f in v.fields:
         allowed = STOP_VALUES if f == "stop" else FIELD_VALUES[f]

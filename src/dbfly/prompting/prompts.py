@@ -56,14 +56,14 @@ SYSTEM_PROMPT = " ".join(
 WAYPOINTS_KEY = "waypoints_body"
 
 
-def _v(variant: "str | Variant") -> Variant:
+def as_variant(variant: "str | Variant") -> Variant:
     if variant is None:
         raise ValueError("a variant (name or Variant) is required")
     return get_variant(variant)
 
 
 def system_prompt(variant: "str | Variant") -> str:
-    v = _v(variant)
+    v = as_variant(variant)
     parts = [_SYS_INTRO]
     if v.corridor:
         parts.append(_SYS_CORRIDOR)
@@ -79,7 +79,7 @@ def system_prompt(variant: "str | Variant") -> str:
 
 def answer_keys(variant: "str | Variant") -> tuple[str, ...]:
     """The answer's keys, in order: the variant's fields, then waypoints_body."""
-    return tuple(_v(variant).fields) + (WAYPOINTS_KEY,)
+    return tuple(as_variant(variant).fields) + (WAYPOINTS_KEY,)
 
 
 def _and_list(items: Sequence[str]) -> str:
@@ -92,7 +92,7 @@ def _and_list(items: Sequence[str]) -> str:
 
 def constraints(variant: "str | Variant") -> list[str]:
     """The variant's constraints, unnumbered, in the appendix order."""
-    v = _v(variant)
+    v = as_variant(variant)
     out: list[str] = []
     if v.has("target_direction"):
         out.append("target_direction describes the target's current coarse region relative to the "
@@ -121,7 +121,7 @@ def user_prompt(instruction: str, prior: str, corridor_state: "str | None",
 
     `corridor_state` is ignored (may be None) for a variant without the corridor.
     """
-    v = _v(variant)
+    v = as_variant(variant)
     if prior not in DIRECTIONS:
         raise ValueError(f"prior {prior!r} not in {DIRECTIONS}")
     lines = [f"Instruction: {instruction}", f"Initial direction prior: {prior}."]
