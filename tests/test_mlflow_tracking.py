@@ -253,7 +253,7 @@ def test_retry_on_locked_only(monkeypatch):
             raise RuntimeError("(sqlite3.OperationalError) database is locked")
         return "ok"
 
-    assert ml._retry(flaky) == "ok" and len(calls) == 3
+    assert ml.retry(flaky) == "ok" and len(calls) == 3
 
     def broken():
         calls.append(1)
@@ -261,7 +261,7 @@ def test_retry_on_locked_only(monkeypatch):
 
     calls.clear()
     with pytest.raises(ValueError):
-        ml._retry(broken)
+        ml.retry(broken)
     assert len(calls) == 1
 
 

@@ -22,49 +22,49 @@ _log = logging.getLogger("dbfly.tracking.mlflow_log")
 
 
 # ------------------------------------------------------------------------- client
-def _locked(e: BaseException) -> bool:
+def is_locked(e: BaseException) -> bool:
     msg = str(e).lower()
     return "database is locked" in msg or "database table is locked" in msg
 
 
-def _retry(fn, *args, **kw):
+def retry(fn, *args, **kw):
     """``fn(*args, **kw)``, retried with backoff while SQLite says the database is locked."""
     for attempt in range(LOCK_RETRIES):
         try:
             return fn(*args, **kw)
         except Exception as e:  # noqa: BLE001 - only lock errors are retried
-            if attempt == LOCK_RETRIES - 1 or not _locked(e):
+            if attempt == LOCK_RETRIES - 1 or not is_locked(e):
                 raise
             _log.info("%s: database locked, retry %d/%d", getattr(fn, "__name__", fn), attempt + 1, LOCK_RETRIES)
             time.sleep(min(0.05 * 2 ** attempt, 3.0) * (0.5 + random.random()))
 
 
 @functools.cache
-def _open_store(uri: str):
+def open_store(uri: str):
     """One ``MlflowClient`` per URI and process. A fresh SQLite database gets its schema on
     first open (alembic), which corrupts it when processes race: opened under ``flock(<db>.lock)``."""
     from mlflow import MlflowClient
 
-    db = _sqlite_db(uri)
+    db = sqlite_db(uri)
     if db is None or os.name != "posix":
-        return _retry(MlflowClient, uri)
+        return retry(MlflowClient, uri)
     import fcntl
 
     db.parent.mkdir(parents=True, exist_ok=True)
     with open(f"{db}.lock", "a") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
-        return _retry(MlflowClient, uri)
+        return retry(MlflowClient, uri)
 
 
-class _Client:
-    """The process's ``MlflowClient`` for ``uri``, every method call going through :func:`_retry`."""
+class Client:
+    """The process's ``MlflowClient`` for ``uri``, every method call going through :func:`retry`."""
 
     def __init__(self, uri: str):
-        self.raw = _open_store(uri)
+        self.raw = open_store(uri)
 
     def __getattr__(self, name):
         attr = getattr(self.raw, name)
-        return functools.partial(_retry, attr) if callable(attr) else attr
+        return functools.partial(retry, attr) if callable(attr) else attr
 
 
 # ------------------------------------------------------------------------- URIs
@@ -83,7 +83,7 @@ def artifact_root(log_dir) -> str:
     return (Path(log_dir).expanduser().resolve() / "mlartifacts").as_uri()
 
 
-def _sqlite_db(uri: str) -> Path | None:
+def sqlite_db(uri: str) -> Path | None:
     """The database file of a ``sqlite:`` URI (None for other stores and in-memory DBs)."""
     if not uri.startswith("sqlite:"):
         return None
@@ -93,5 +93,5 @@ def _sqlite_db(uri: str) -> Path | None:
     return Path(db).resolve() if db and db != ":memory:" else None
 
 
-def _safe_name(name: str) -> str:
+def safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "experiment"

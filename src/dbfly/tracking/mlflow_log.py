@@ -25,8 +25,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .mlflow_client import (LOCK_RETRIES, _Client, _locked, _open_store, _retry, _safe_name,  # noqa: F401
-                            _sqlite_db, artifact_root, tracking_uri)
+from .mlflow_client import (LOCK_RETRIES, Client, artifact_root, is_locked, open_store, retry, safe_name,  # noqa: F401
+                            sqlite_db, tracking_uri)
 from .mlflow_flat import (_BAD_KEY, _param_str, _tags, flatten_metrics, flatten_params,  # noqa: F401
                           git_revision, label_stats_rows)
 
@@ -48,14 +48,14 @@ def get_or_create_experiment(uri: str, name: str) -> str:
     from mlflow.exceptions import MlflowException
     from mlflow.protos.databricks_pb2 import RESOURCE_ALREADY_EXISTS, ErrorCode
 
-    client = _Client(uri)
+    client = Client(uri)
     exp = client.get_experiment_by_name(name)
     if exp is not None:
         if exp.lifecycle_stage == "deleted":
             client.restore_experiment(exp.experiment_id)
         return exp.experiment_id
-    db = _sqlite_db(uri)
-    location = f"{artifact_root(db.parent)}/{_safe_name(name)}" if db else None
+    db = sqlite_db(uri)
+    location = f"{artifact_root(db.parent)}/{safe_name(name)}" if db else None
     try:
         return client.create_experiment(name, artifact_location=location)
     except MlflowException as e:
@@ -73,7 +73,7 @@ def create_parent_run(uri: str, experiment: str, sweep_name: str, tags: dict | N
     It stays RUNNING until :func:`finish_run` is called on it."""
     exp_id = get_or_create_experiment(uri, experiment)
     all_tags = {"dbfly.role": "sweep", "dbfly.sweep": sweep_name, **(tags or {})}
-    run = _Client(uri).create_run(exp_id, tags=_tags(all_tags), run_name=sweep_name)
+    run = Client(uri).create_run(exp_id, tags=_tags(all_tags), run_name=sweep_name)
     return run.info.run_id
 
 
@@ -110,7 +110,7 @@ def start_job_run(uri: str, experiment: str, run_name: str, parent_run_id: str |
     """Create the run of one job; returns its id. With ``parent_run_id`` the run is nested
     (tag ``mlflow.parentRunId``) and goes into the parent's experiment (the MLflow UI nests
     runs only within one experiment), whatever ``experiment`` says."""
-    client = _Client(uri)
+    client = Client(uri)
     all_tags = {"dbfly.role": "job", **(tags or {})}
     if parent_run_id:
         exp_id = client.get_run(parent_run_id).info.experiment_id  # raises for a stale id
@@ -124,10 +124,10 @@ def finish_run(uri: str, run_id: str, status: str = "FINISHED") -> None:
     """Terminate a run with ``status`` (FINISHED, FAILED or KILLED)."""
     if status not in ("FINISHED", "FAILED", "KILLED"):
         raise ValueError(f"finish_run: status must be FINISHED, FAILED or KILLED, got {status!r}")
-    _Client(uri).set_terminated(run_id, status)
+    Client(uri).set_terminated(run_id, status)
 
 
-def _log_params(client: _Client, run_id: str, params: dict[str, str], summary: dict) -> None:
+def _log_params(client: Client, run_id: str, params: dict[str, str], summary: dict) -> None:
     from mlflow.entities import Param
     from mlflow.utils.validation import MAX_ENTITY_KEY_LENGTH, MAX_PARAM_VAL_LENGTH, MAX_PARAMS_TAGS_PER_BATCH
 
@@ -151,7 +151,7 @@ def _log_params(client: _Client, run_id: str, params: dict[str, str], summary: d
     summary["params"] = len(todo)
 
 
-def _log_table(client: _Client, run_id: str, df, artifact_file: str) -> None:
+def _log_table(client: Client, run_id: str, df, artifact_file: str) -> None:
     """``MlflowClient.log_table`` once; a re-log replaces the file (log_table would append rows)."""
     from mlflow.utils.mlflow_tags import MLFLOW_LOGGED_ARTIFACTS
 
@@ -160,7 +160,7 @@ def _log_table(client: _Client, run_id: str, df, artifact_file: str) -> None:
             client.raw.log_table(run_id, df, artifact_file)  # not retried whole: it appends
             return
         except Exception as e:  # noqa: BLE001
-            if not _locked(e):
+            if not is_locked(e):
                 raise
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / artifact_file
@@ -197,7 +197,7 @@ def log_job(uri: str, run_id: str, run_dir, config: dict, variant_flags: dict | 
 
         config = OmegaConf.to_container(config, resolve=True)
     run_dir = Path(run_dir)
-    client = _Client(uri)
+    client = Client(uri)
     s: dict[str, Any] = {"run_id": run_id, "params": 0, "param_conflicts": [], "params_truncated": [],
                          "params_key_too_long": [], "metrics": 0, "tables": [], "artifacts": [],
                          "recordings": {}, "recordings_total": {}, "missing": [], "skipped": [],
@@ -299,7 +299,7 @@ def __getattr__(name):
 def lightning_logger(uri: str, run_id: str, **kw):
     """Lightning ``MLFlowLogger`` writing into the existing run ``run_id`` (``kw``: e.g.
     ``prefix``, ``log_model``). Note: its first use calls ``mlflow.set_tracking_uri(uri)``."""
-    _open_store(uri)
+    open_store(uri)
     return _attached_logger_cls()(tracking_uri=uri, run_id=run_id, **kw)
 
 
@@ -310,7 +310,7 @@ def read_sweep(uri: str, parent_run_id: str):
     ``params.<key>`` and ``metrics.<key>`` columns (as ``mlflow.search_runs`` names them)."""
     import pandas as pd
 
-    client = _Client(uri)
+    client = Client(uri)
     exp_id = client.get_run(parent_run_id).info.experiment_id
     runs, token = [], None
     while True:
