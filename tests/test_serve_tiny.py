@@ -33,7 +33,7 @@ def tiny_cache(tmp_path_factory):
 
     from dbfly.model.tiny import ensure_tiny_model, read_stamp, tiny_hash, tiny_settings
 
-    size = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "model" / "tiny.yaml").model.size)
+    size = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "model" / "tiny.yaml").size)  # package model
     digest = tiny_hash(tiny_settings(0, SIZE, **size))
     cache = ROOT / ".cache" / "dbfly"  # the project's cache when it holds this model already (a build costs seconds)
     if (read_stamp(cache / f"tiny-qwen3vl-{digest}") or {}).get("hash") != digest:

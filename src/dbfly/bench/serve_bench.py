@@ -38,7 +38,7 @@ def _tiny_policy(cache_dir, max_new_tokens: int):
     from ..model.tiny import ensure_tiny_model
     from ..policy.vlm import VLMPolicy
 
-    size = OmegaConf.to_container(OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "model" / "tiny.yaml").model.size)
+    size = OmegaConf.to_container(OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "model" / "tiny.yaml").size)
     model_dir = ensure_tiny_model(Path(cache_dir), seed=0, image_size=SIZE, **size)  # random weights: never the pretrained base
     model, proc = load_model_and_processor(model_dir)
     return VLMPolicy(model, proc, "full", image_size=SIZE, decoding="constrained", max_new_tokens=max_new_tokens)
