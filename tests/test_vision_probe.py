@@ -50,3 +50,16 @@ def test_binding_task_summary_is_named():
     r = bench_vision(inits=("lowpass",), seeds=(0,), steps=1, eval_every=1, n_eval=2, batch_size=2, image_size=64,
                      size=TINY, tasks=("binding",))
     assert list(r["summary"]) == ["lowpass lr 0.003 binding (4 colours, a distractor)"] and r["trials"][0]["task"] == "binding"
+
+
+def test_bench_vision_settings_override_the_tiny_model_size():
+    from omegaconf import OmegaConf
+
+    from dbfly.cli.bench import _tiny_model_size, _vision_settings
+
+    tiny = _tiny_model_size()
+    cfg = OmegaConf.create({"bench": {"vision": {"steps": 5, "size": {"patch_size": 8}}}})
+    s = _vision_settings(cfg)
+    assert s["size"]["patch_size"] == 8 and s["steps"] == 5 and s["image_size"] == tiny["image_size"]
+    assert {k: v for k, v in s["size"].items() if k != "patch_size"} == tiny["size"]  # the rest stays model=tiny's
+    assert _vision_settings(OmegaConf.create({"bench": {"vision": {}}}))["size"] == tiny["size"]

@@ -18,6 +18,15 @@ from .common import run_dir, run_hydra, write_json
 SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision", "serve")
 
 
+def _vision_settings(cfg) -> dict:
+    """bench.vision over model=tiny's size and view size; bench.vision.size / image_size override them
+    (e.g. +bench.vision.size={patch_size:8})."""
+    from omegaconf import OmegaConf
+
+    tiny, vis = _tiny_model_size(), OmegaConf.to_container(cfg.bench.vision, resolve=True)
+    return {**tiny, **vis, "size": {**tiny["size"], **(vis.get("size") or {})}}
+
+
 def _tiny_model_size() -> dict:
     """model=tiny's size and view size (conf/model/tiny.yaml), so the vision probe trains that model."""
     from pathlib import Path
@@ -55,8 +64,7 @@ def task(cfg: DictConfig):
                       "generate": data_bench.bench_generate, "rollout": rollout_bench.bench_rollout,
                       "model": lambda: model_bench.bench_model(model_dir=cfg.bench.model_dir),
                       "gpu": lambda: gpu_bench.bench_gpu(**OmegaConf.to_container(cfg.bench.gpu, resolve=True)),
-                      "vision": lambda: vision_probe.bench_vision(**OmegaConf.to_container(cfg.bench.vision, resolve=True),
-                                                                  **_tiny_model_size()),
+                      "vision": lambda: vision_probe.bench_vision(**_vision_settings(cfg)),
                       "serve": lambda: _serve_suite(cfg),
                       }[s]()
         print(json.dumps(results[s], indent=2), flush=True)
