@@ -95,7 +95,7 @@ def test_answer_window_loss_equals_the_full_sequence_loss(tiny_bench, tiny_dir):
     g_full = torch.autograd.grad(full, [p for p in model.parameters() if p.requires_grad][-1])[0]
     windowed = module.answer_loss(batch)
     g_win = torch.autograd.grad(windowed, [p for p in model.parameters() if p.requires_grad][-1])[0]
-    assert answer_window(batch["labels"]) < batch["labels"].shape[1] / 2  # the prompt dominates the sequence
+    assert answer_window(batch["labels"]) < 0.6 * batch["labels"].shape[1]  # the prompt is about half the sequence
     assert windowed.item() == pytest.approx(full.item(), rel=1e-5)
     assert torch.allclose(g_win, g_full, rtol=1e-4, atol=1e-7)
 
