@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from typing import Sequence
 
+from ..vocab import EVAL_SPLITS as POOLED_SPLITS
 from .metrics import load_records, paired_comparison
 
-POOLED_SPLITS = ("test", "unobject", "unscene")
 
 
 def as_run_list(x) -> list[str]:

@@ -22,10 +22,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..vocab import EVAL_SPLITS
+from ..vocab import SPLIT_NAMES as VOCAB_SPLIT_NAMES
+
 METRICS = ("SR", "OSR", "NE", "SPL")
 ARROWS = {"SR": "up", "OSR": "up", "NE": "down", "SPL": "up"}
-SPLITS = ("test", "unobject", "unscene")  # ours, in the paper's column order
-SPLIT_NAMES = {"test": "Test", "unobject": "Test UO", "unscene": "Test US"}
+SPLITS = EVAL_SPLITS  # ours, in the paper's column order
+SPLIT_NAMES = {s: VOCAB_SPLIT_NAMES[s] for s in SPLITS}
 PAPER_SPLITS = {"test": "test", "unobject": "test_uo", "unscene": "test_us"}  # ours -> CSV
 
 # (our variant/policy key, paper row, paper table) in the paper's row order. A key of None
