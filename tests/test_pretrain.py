@@ -206,3 +206,59 @@ def test_cli_pretrain_prints_the_accuracy_table(tmp_path):
                         f"paths.cache_dir={tmp_path / 'cache'}", f"hydra.run.dir={tmp_path / 'run2'}"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode != 0 and "pretraining stage" in (r.stderr + r.stdout)
+
+
+def test_near_poses_stay_within_their_distance():
+    """sample_pose(max_distance=d): every pose lies within d of its object (both branches), and the
+    default bound leaves the draw unchanged (the same random numbers give the same poses)."""
+    from dbfly.model.pretrain_data import MAX_DISTANCE, sample_pose
+
+    w = empty_world("city", extent=150.0, background="road")
+    target = np.array([0.0, 0.0, 0.0])
+    for d in (12.0, 25.0, 60.0):
+        rng = np.random.default_rng(3)
+        poses = [p for p in (sample_pose(w, target, rng, d) for _ in range(300)) if p is not None]
+        dist = np.array([np.linalg.norm(p - target) for p, _ in poses])
+        assert len(poses) > 250 and dist.max() <= d + 1e-6 and dist.min() >= 3.0
+    a = [sample_pose(w, target, np.random.default_rng(5)) for _ in range(1)]
+    b = [sample_pose(w, target, np.random.default_rng(5), MAX_DISTANCE) for _ in range(1)]
+    assert np.array_equal(a[0][0], b[0][0]) and a[0][1] == b[0][1]
+
+
+def test_curriculum_stage_draws_other_poses_of_the_same_worlds():
+    s = pretrain_settings(**TINY_PRE, curriculum=[{"pose_max_distance": 20, "epochs": 1}])
+    main_v, main_q, _ = generate_vqa(s, 64)
+    st_v, st_q, st_c = generate_vqa(s, 64, stage=0)
+    assert st_c["worlds"] == s["worlds"] and st_q
+    assert not any(np.array_equal(a[0], b[0]) for a in main_v for b in st_v)  # other poses
+    # the same worlds: the objects the stage's views show are objects the main stage's views show too
+    seen = lambda qs: {q.subject for q in qs if q.kind == "visible" and q.answer != "no."}  # noqa: E731
+    w_main = make_world_samples(0, 0, False, *vocabulary("open"), 12, 3, 64, {"visible": 1.0})[1]
+    w_stage = make_world_samples(0, 0, False, *vocabulary("open"), 12, 3, 64, {"visible": 1.0}, 20.0, 1)[1]
+    w_other = make_world_samples(0, 1, False, *vocabulary("open"), 12, 3, 64, {"visible": 1.0})[1]
+    assert seen(w_stage) & seen(w_main) and not seen(w_stage) & seen(w_other) - seen(w_main)
+
+
+@pytest.mark.parametrize("bad, key", [
+    ({"curriculum": [{"pose_max_distance": 20}]}, r"curriculum\[0\] must have exactly"),
+    ({"curriculum": [{"pose_max_distance": 20, "epochs": 0}]}, r"curriculum\[0\]\.epochs"),
+    ({"curriculum": [{"pose_max_distance": 2, "epochs": 1}]}, r"curriculum\[0\]\.pose_max_distance"),
+    ({"pose_max_distance": "far"}, r"model\.pretrain\.pose_max_distance"),
+])
+def test_curriculum_settings_are_refused_by_key(bad, key):
+    with pytest.raises(ValueError, match=key):
+        pretrain_settings(**bad)
+
+
+def test_curriculum_trains_its_stages_first_in_one_schedule(tmp_path):
+    """Steps = sum over phases of epochs x batches; the report keeps each stage's held-out accuracy."""
+    cur = [{"pose_max_distance": 20, "epochs": 1}]
+    p = ensure_pretrained_tiny(tmp_path, 64, {"seed": 0}, {**TINY_PRE, "curriculum": cur}, log=lambda *_: None)
+    report = json.loads((p / REPORT_FILE).read_text())
+    batches = lambda n: math.ceil(n / TINY_PRE["batch_size"])  # noqa: E731
+    expected = batches(report["curriculum_data"][0]["questions"]) + TINY_PRE["epochs"] * batches(report["data"]["questions"])
+    assert report["training"]["steps"] == expected
+    phases = [c["phase"] for c in report["training"]["loss_curve"]]
+    assert phases[0].startswith("stage 0") and phases[-1].startswith("main")
+    assert report["heldout_stages"]["stage 0"]["pose_max_distance"] == 20.0
+    assert 0.0 <= report["heldout_stages"]["stage 0"]["exact_match"] <= 1.0

@@ -41,3 +41,5 @@ pretrain:
   warmup_ratio: 0.05
   weight_decay: 0.0
   workers: 2
+  pose_max_distance: 95.0  # m: poses drawn up to this far from their object (the benchmark starts 20-90 m away)
+  curriculum: []  # stages before the main one, e.g. [{pose_max_distance: 25, epochs: 1}]: objects near first

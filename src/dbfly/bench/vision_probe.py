@@ -89,10 +89,21 @@ def _accuracy(model, processor, rng, size, colour, square, n: int, task: str = "
 
 def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 100, colour=(200, 30, 30),
                 square=(10, 64), image_size: int = 128, lr: float = 3e-3, batch_size: int = 16, n_eval: int = 96,
-                size: "dict | None" = None, task: str = "colour") -> dict:
-    """One model from scratch: held-out accuracy after every `eval_every` steps."""
+                size: "dict | None" = None, task: str = "colour", curriculum=()) -> dict:
+    """One model from scratch: held-out accuracy after every `eval_every` steps, always on
+    `square` sizes. `curriculum`: [[lo, hi, steps], ...] trained first (e.g. large squares
+    before small ones), counted in `steps` (the last stage, on `square`, gets the rest)."""
     if task not in TASKS:
         raise ValueError(f"bench.vision task {task!r}: one of {TASKS}")
+    stages = [(int(lo), int(hi), int(n)) for lo, hi, n in curriculum]
+    if any(not 1 <= lo <= hi or n < 1 for lo, hi, n in stages) or sum(n for *_, n in stages) >= steps:
+        raise ValueError(f"bench.vision.curriculum {curriculum!r}: [[lo, hi, steps], ...] with 1 <= lo <= hi, "
+                         f"steps >= 1, fewer steps in all than bench.vision.steps={steps}")
+    bounds = np.cumsum([n for *_, n in stages])
+
+    def square_at(step: int):
+        k = int(np.searchsorted(bounds, step, side="left"))  # steps 1..bounds[0] are stage 0
+        return stages[k][:2] if k < len(stages) else square
     import torch
 
     from ..model.encoding import Collator
@@ -111,7 +122,7 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
     curve, t0 = [], time.perf_counter()
     for step in range(1, steps + 1):
         model.train()
-        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, square, True, task)[0]
+        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, square_at(step), True, task)[0]
                                        for _ in range(batch_size)]))
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -122,6 +133,7 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
                             task)
             curve.append({"step": step, "accuracy": acc, "loss": round(float(loss), 4)})
     return {"patch_init": patch_init, "seed": seed, "colour": list(colour), "task": task, "curve": curve,
+            "square": list(square), "curriculum": [list(st) for st in stages],
             "final_accuracy": curve[-1]["accuracy"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
 
 

@@ -29,7 +29,8 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from .pretrain_data import KIND_SHARES, QUESTION_KINDS, check_shares, make_world_samples, pretrain_messages, vocabulary
+from .pretrain_data import (KIND_SHARES, MAX_DISTANCE, QUESTION_KINDS, check_shares, make_world_samples, pretrain_messages,
+                            vocabulary)
 
 __all__ = ["PRETRAIN_DEFAULTS", "pretrain_settings", "pretrain_hash", "generate_vqa", "VQADataset", "pretrain_model",
            "grounding_accuracy", "ensure_pretrained_tiny", "REPORT_FILE"]
@@ -53,6 +54,10 @@ PRETRAIN_DEFAULTS: dict = {
     "weight_decay": 0.0,
     "workers": 2,  # processes rendering the worlds
     "kinds": dict(KIND_SHARES),  # share of each question kind
+    "pose_max_distance": MAX_DISTANCE,  # m: the main stage's poses are drawn up to this far from their object
+    # stages trained before the main one, in order, each on its own poses of the same worlds:
+    # [{pose_max_distance: 25, epochs: 1}] first shows the objects near (a large share of the view)
+    "curriculum": [],
 }
 
 
@@ -68,8 +73,27 @@ def pretrain_settings(**overrides) -> dict:
             raise ValueError(f"model.pretrain.{k} must be an integer >= {0 if k == 'heldout_worlds' else 1}, got {s[k]!r}")
     if not s["lr"] > 0:
         raise ValueError(f"model.pretrain.lr must be > 0, got {s['lr']!r}")
+    s["pose_max_distance"] = _distance("model.pretrain.pose_max_distance", s["pose_max_distance"])
+    s["curriculum"] = [_stage(i, st) for i, st in enumerate(s["curriculum"] or [])]
     vocabulary(s["vocabulary"], s["unseen_categories"], s["unseen_style"])  # validates
     return s
+
+
+def _distance(key: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 5.0 < float(v) <= 200.0:
+        raise ValueError(f"{key} must be a distance in (5, 200] m, got {v!r}")
+    return float(v)
+
+
+def _stage(i: int, stage) -> dict:
+    """One curriculum stage: {pose_max_distance: m, epochs: n}, checked by key."""
+    key = f"model.pretrain.curriculum[{i}]"
+    if not isinstance(stage, dict) or set(stage) != {"pose_max_distance", "epochs"}:
+        raise ValueError(f"{key} must have exactly the keys pose_max_distance and epochs, got {stage!r}")
+    e = stage["epochs"]
+    if not isinstance(e, int) or isinstance(e, bool) or e < 1:
+        raise ValueError(f"{key}.epochs must be an integer >= 1, got {e!r}")
+    return {"pose_max_distance": _distance(f"{key}.pose_max_distance", stage["pose_max_distance"]), "epochs": e}
 
 
 def pretrain_hash(tiny_digest: str, settings: dict) -> str:
@@ -89,16 +113,20 @@ _GEN: dict = {}
 def _world_job(index: int):
     g = _GEN
     return index, make_world_samples(g["seed"], index, g["heldout"], g["categories"], g["styles"], g["poses"],
-                                     g["questions"], g["image_size"], g["kinds"])
+                                     g["questions"], g["image_size"], g["kinds"], g["max_distance"], g["stream"])
 
 
-def generate_vqa(settings: dict, image_size: int, heldout: bool = False) -> tuple[list, list, dict]:
-    """(views, samples, counts) over the training worlds (or the held-out ones). Worlds are
-    rendered in `workers` forked processes; the order of the result is the world order."""
+def generate_vqa(settings: dict, image_size: int, heldout: bool = False, stage: "int | None" = None,
+                 ) -> tuple[list, list, dict]:
+    """(views, samples, counts) over the training worlds (or the held-out ones): the main
+    stage's poses, or curriculum stage `stage`'s (its own draw of poses in the same worlds).
+    Worlds are rendered in `workers` forked processes; the order of the result is the world order."""
     cats, styles = vocabulary(settings["vocabulary"], settings["unseen_categories"], settings["unseen_style"])
     n = settings["heldout_worlds"] if heldout else settings["worlds"]
+    dist = settings["pose_max_distance"] if stage is None else settings["curriculum"][stage]["pose_max_distance"]
     _GEN.update(seed=settings["seed"], heldout=heldout, categories=cats, styles=styles, poses=settings["poses_per_world"],
-                questions=settings["questions_per_view"], image_size=int(image_size), kinds=settings["kinds"])
+                questions=settings["questions_per_view"], image_size=int(image_size), kinds=settings["kinds"],
+                max_distance=float(dist), stream=0 if stage is None else stage + 1)
     try:
         if settings["workers"] > 1 and n > 1 and sys.platform == "linux":
             import multiprocessing as mp
@@ -147,42 +175,53 @@ class VQADataset(Dataset):
 # ----------------------------------------------------------------------------- training
 
 
-def pretrain_model(model, processor, samples, views, settings: dict, log=print) -> dict:
-    """Full training on the questions (AdamW, linear warmup + cosine, the answer-only loss);
-    returns the loss curve summary."""
+def pretrain_model(model, processor, samples, views, settings: dict, log=print, stages=()) -> dict:
+    """Full training on the questions (AdamW, linear warmup + cosine over every stage, the
+    answer-only loss): first each curriculum stage of `stages` ((samples, views, epochs), in
+    order), then the main data for settings["epochs"]; returns the loss curve summary."""
     from .encoding import Collator
-    from .module import answer_loss, warmup_cosine
 
-    ds = VQADataset(samples, views, processor)
     gen = torch.Generator().manual_seed(int(settings["seed"]))
-    loader = DataLoader(ds, batch_size=settings["batch_size"], shuffle=True, generator=gen,
-                        collate_fn=Collator(processor.tokenizer.pad_token_id, padding_side="right"))
-    total = settings["epochs"] * len(loader)
+    collate = Collator(processor.tokenizer.pad_token_id, padding_side="right")
+    phases = [(f"stage {i}", DataLoader(VQADataset(ss, vv, processor), batch_size=settings["batch_size"], shuffle=True,
+                                        generator=gen, collate_fn=collate), ep) for i, (ss, vv, ep) in enumerate(stages)]
+    phases.append(("main", DataLoader(VQADataset(samples, views, processor), batch_size=settings["batch_size"],
+                                      shuffle=True, generator=gen, collate_fn=collate), settings["epochs"]))
+    total = sum(ep * len(loader) for _, loader, ep in phases)
     warmup = int(math.ceil(settings["warmup_ratio"] * total))
     opt = torch.optim.AdamW(model.parameters(), lr=settings["lr"], weight_decay=settings["weight_decay"])
+    from .module import warmup_cosine
+
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, warmup))
     model.train()
     curve, step, t0 = [], 0, time.perf_counter()
-    for epoch in range(settings["epochs"]):
-        run = 0.0
-        for k, batch in enumerate(loader):
-            loss = answer_loss(model, batch)
-            if not torch.isfinite(loss):
-                raise FloatingPointError(f"pretraining loss is {loss.item()} at step {step}")
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            step += 1
-            run += loss.item()
-            if (k + 1) % 100 == 0 or k + 1 == len(loader):
-                curve.append({"step": step, "epoch": epoch, "loss": run / ((k % 100) + 1)})
-                log(f"pretrain epoch {epoch} step {step}/{total} loss {curve[-1]['loss']:.4f} "
-                    f"({time.perf_counter() - t0:.0f} s)")
-                run = 0.0
+    for name, loader, epochs in phases:
+        for epoch in range(epochs):
+            step = _epoch(model, loader, opt, sched, step, total, curve, f"{name} epoch {epoch}", t0, log)
     model.eval()
     return {"steps": step, "samples_seen": step * settings["batch_size"], "loss_curve": curve,
             "final_loss": curve[-1]["loss"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
+
+
+def _epoch(model, loader, opt, sched, step: int, total: int, curve: list, name: str, t0: float, log) -> int:
+    from .module import answer_loss
+
+    run = 0.0
+    for k, batch in enumerate(loader):
+        loss = answer_loss(model, batch)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"pretraining loss is {loss.item()} at step {step}")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        step += 1
+        run += loss.item()
+        if (k + 1) % 100 == 0 or k + 1 == len(loader):
+            curve.append({"step": step, "phase": name, "loss": run / ((k % 100) + 1)})
+            log(f"pretrain {name} step {step}/{total} loss {curve[-1]['loss']:.4f} ({time.perf_counter() - t0:.0f} s)")
+            run = 0.0
+    return step
 
 
 @torch.no_grad()
@@ -255,6 +294,14 @@ def _valid(final: Path, digest: str) -> bool:
         return False
 
 
+def _heldout(settings: dict, image_size: int, stage: "int | None") -> tuple[list, list, dict]:
+    """(questions, views, counts): `heldout_questions` questions drawn from the held-out worlds' renders."""
+    hv, hs, hcounts = generate_vqa(settings, image_size, heldout=True, stage=stage)
+    rng = np.random.default_rng([settings["seed"], 0xE7A1] + ([] if stage is None else [stage + 1]))
+    hs = [hs[i] for i in sorted(rng.choice(len(hs), size=min(len(hs), settings["heldout_questions"]), replace=False))]
+    return hs, hv, hcounts
+
+
 def build_pretrained_tiny(out: Path, image_size: int, tiny_kwargs: dict, settings: dict, log=print) -> dict:
     """Build the random-init tiny model, pretrain it and save it with its report into `out`."""
     from .loading import load_model_and_processor
@@ -265,24 +312,33 @@ def build_pretrained_tiny(out: Path, image_size: int, tiny_kwargs: dict, setting
     tiny_digest = read_stamp(out)["hash"]
     model, processor = load_model_and_processor(out, dtype="float32", device="cpu")
     views, samples, counts = generate_vqa(settings, image_size)
-    hv, hs, hcounts = generate_vqa(settings, image_size, heldout=True)
-    rng = np.random.default_rng([settings["seed"], 0xE7A1])
-    hs = [hs[i] for i in sorted(rng.choice(len(hs), size=min(len(hs), settings["heldout_questions"]), replace=False))]
+    stages = [generate_vqa(settings, image_size, stage=i) for i in range(len(settings["curriculum"]))]
+    held = {"main": _heldout(settings, image_size, None)}
+    held.update({f"stage {i}": _heldout(settings, image_size, i) for i in range(len(stages))})
+    hs, hv = held["main"][0], held["main"][1]
     t_data = time.perf_counter() - t0
-    log(f"pretraining data: {counts} (held out: {hcounts}), {t_data:.0f} s")
+    log(f"pretraining data: {counts} (held out: {held['main'][2]}; curriculum stages: {[c for _, _, c in stages]}), "
+        f"{t_data:.0f} s")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(settings["seed"]))
         before = grounding_accuracy(answer_questions(model, processor, hs, hv), hs)
-        fit = pretrain_model(model, processor, samples, views, settings, log=log)
+        fit = pretrain_model(model, processor, samples, views, settings, log=log,
+                             stages=[(ss, vv, st["epochs"]) for (vv, ss, _), st in zip(stages, settings["curriculum"])])
     t_eval = time.perf_counter()
     after = grounding_accuracy(answer_questions(model, processor, hs, hv), hs)
     model.save_pretrained(out)
     processor.save_pretrained(out)
     report = {"hash": pretrain_hash(tiny_digest, settings), "tiny_hash": tiny_digest, "settings": settings,
-              "format": FORMAT_VERSION, "data": counts, "heldout_data": hcounts, "kinds": Counter(s.kind for s in samples),
+              "format": FORMAT_VERSION, "data": counts, "heldout_data": held["main"][2], "kinds": Counter(s.kind for s in samples),
+              "curriculum_data": [c for _, _, c in stages],
               "training": fit, "heldout_before": before, "heldout": after, "threads": torch.get_num_threads(),
               "seconds": {"data": round(t_data, 1), "train": fit["seconds"],
                           "eval": round(time.perf_counter() - t_eval, 1), "total": round(time.perf_counter() - t0, 1)}}
+    # grounding where each curriculum stage's poses are (near objects): does it hold there?
+    report["heldout_stages"] = {name: {"pose_max_distance": settings["curriculum"][int(name.split()[1])]["pose_max_distance"],
+                                       **grounding_accuracy(answer_questions(model, processor, q, v), q)}
+                                for name, (q, v, _) in held.items() if name != "main"}
+    report["seconds"].update(eval=round(time.perf_counter() - t_eval, 1), total=round(time.perf_counter() - t0, 1))
     (out / REPORT_FILE).write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     return report
 

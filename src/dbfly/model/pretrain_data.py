@@ -219,15 +219,17 @@ def _place_objects(world: World, categories: list[str], rng: np.random.Generator
     return ids
 
 
-def sample_pose(world: World, target: np.ndarray, rng: np.random.Generator) -> "tuple[np.ndarray, float] | None":
+def sample_pose(world: World, target: np.ndarray, rng: np.random.Generator,
+                max_distance: float = MAX_DISTANCE) -> "tuple[np.ndarray, float] | None":
     """A UAV pose around a target, as the benchmark's episodes visit them: far and ahead
-    (often off to a side or out of view), or close and above it; None if it is blocked."""
+    (often off to a side or out of view), or close and above it; None if it is blocked.
+    `max_distance` bounds both (a curriculum's near stage: the object a large share of the view)."""
     yaw = float(rng.uniform(-math.pi, math.pi))
     if rng.random() < 0.3:  # over the target: horizontal offset within the altitude
-        h = float(rng.uniform(3.0, 40.0))
+        h = float(rng.uniform(3.0, min(40.0, max(3.5, max_distance / math.sqrt(2)))))
         horiz, az = float(rng.uniform(0.0, h)), float(rng.uniform(-math.pi, math.pi))
     else:
-        dist = float(rng.uniform(5.0, MAX_DISTANCE))
+        dist = float(rng.uniform(5.0, max(5.5, max_distance)))
         h = float(rng.uniform(3.0, max(3.5, min(45.0, 0.7 * dist))))
         horiz = math.sqrt(max(dist**2 - h**2, 1.0))
         az = math.radians(float(rng.uniform(-55.0, 55.0)))
@@ -261,9 +263,12 @@ def check_shares(shares: dict) -> dict:
 
 def make_world_samples(seed: int, index: int, heldout: bool, categories: list[str], styles: list[str], poses: int,
                        questions: int, image_size: int, shares: "dict | None" = None,
+                       max_distance: float = MAX_DISTANCE, stream: int = 0,
                        ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[VQASample], dict]:
     """The renders and questions of one pretraining world (deterministic in its arguments).
 
+    `stream` > 0 draws another set of poses and questions in the same world (a curriculum
+    stage), with poses up to `max_distance` from their object.
     Returns (views per render, samples with `key` = render index in this world, counts of
     the poses that were blocked)."""
     wseed = world_seed(seed, index, heldout)
@@ -271,10 +276,12 @@ def make_world_samples(seed: int, index: int, heldout: bool, categories: list[st
     world = make_world(styles[int(rng.integers(len(styles)))], np.random.default_rng(wseed), extent=WORLD_EXTENT)
     ids = _place_objects(world, categories, rng, int(rng.integers(3, 7)))
     info = {oid: world.object_info(oid) for oid in ids}
+    if stream:  # the same world and objects, an independent draw of poses and questions
+        rng = np.random.default_rng([wseed, int(stream)])
     views, samples, blocked = [], [], 0
     for _ in range(poses):
         subject_id = ids[int(rng.integers(len(ids)))]
-        pose = sample_pose(world, info[subject_id]["center"], rng)
+        pose = sample_pose(world, info[subject_id]["center"], rng, max_distance)
         if pose is None:
             blocked += 1
             continue
