@@ -262,3 +262,10 @@ def test_curriculum_trains_its_stages_first_in_one_schedule(tmp_path):
     assert phases[0].startswith("stage 0") and phases[-1].startswith("main")
     assert report["heldout_stages"]["stage 0"]["pose_max_distance"] == 20.0
     assert 0.0 <= report["heldout_stages"]["stage 0"]["exact_match"] <= 1.0
+    # a curriculum (or a nearer pose range) is another base; the no-op defaults are not
+    from dbfly.model.pretrain import pretrain_hash
+
+    plain = pretrain_hash("t", pretrain_settings(**TINY_PRE))
+    assert plain == pretrain_hash("t", pretrain_settings(**TINY_PRE, curriculum=[], pose_max_distance=95.0))
+    assert len({plain, pretrain_hash("t", pretrain_settings(**TINY_PRE, curriculum=cur)),
+                pretrain_hash("t", pretrain_settings(**TINY_PRE, pose_max_distance=40.0))}) == 3

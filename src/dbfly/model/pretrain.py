@@ -101,6 +101,10 @@ def pretrain_hash(tiny_digest: str, settings: dict) -> str:
     shaping = {k: v for k, v in settings.items() if k != "workers"}  # the process count does not change the data
     if shaping["vocabulary"] == "open":  # the unseen lists only matter for a closed vocabulary
         shaping.pop("unseen_categories"), shaping.pop("unseen_style")
+    if not shaping["curriculum"]:  # no stage and the full pose range draw exactly what they drew before these keys
+        shaping.pop("curriculum")
+    if shaping["pose_max_distance"] == MAX_DISTANCE:
+        shaping.pop("pose_max_distance")
     payload = {"tiny": tiny_digest, "settings": shaping, "format": FORMAT_VERSION}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
 
