@@ -363,3 +363,34 @@ def test_eval_runs_are_tracked_in_the_configured_experiment(tiny_bench, tmp_path
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     assert not (tmp_path / "off").exists()
+
+
+def test_multirun_parent_is_created_with_the_default_paths(tmp_path):
+    """Regression: with the default paths (log_dir under ${hydra:runtime.cwd}, nothing on the command
+    line), the sweep callback ran before Hydra's config was set, raised, and Hydra turned it into a
+    warning: every job of `experiment=learner_levers` ran with no parent run. A Hydra app on the real
+    dbfly-train config (its callback included) with a task that only reads what a job would read."""
+    import subprocess
+    import sys
+
+    from dbfly.cli.common import CONFIG_DIR
+
+    app = tmp_path / "app.py"
+    app.write_text(
+        "import hydra\n"
+        f"@hydra.main(config_path={str(CONFIG_DIR)!r}, config_name='train_app', version_base=None)\n"
+        "def main(cfg):\n"
+        "    from dbfly.tracking.jobs import sweep_dir\n"
+        "    from dbfly.tracking.mlflow_log import read_parent_marker\n"
+        "    print('PARENT', read_parent_marker(sweep_dir()))\n"
+        "main()\n")
+    env = {k: v for k, v in __import__("os").environ.items() if k not in ("DBFLY_ROOT", "DBFLY_MLFLOW_PARENT_RUN_ID")}
+    r = subprocess.run([sys.executable, str(app), "experiment=learner_levers", 'hydra.sweeper.rows=["job=random"]',
+                        "hydra.sweeper.params.seed=1", "hydra.sweep.dir=sweep"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "SweepCallback.on_multirun_start raised" not in r.stderr
+    parent = ml.read_parent_marker(tmp_path / "sweep")
+    assert parent and f"PARENT {parent}" in r.stdout
+    client = MlflowClient(ml.tracking_uri(None, tmp_path / "outputs" / "logs"))  # the default log_dir under the cwd
+    assert client.get_run(parent).info.run_name == "learner_levers"

@@ -35,6 +35,9 @@ class JobTracker:
         self.uri = ml.tracking_uri(t.uri, t.log_dir)
         sweep = sweep_dir()
         parent = os.environ.get(PARENT_ENV) or (ml.read_parent_marker(sweep) if sweep else None)
+        if sweep and not parent:  # Hydra turns a failing callback into a warning: say what it costs
+            log.warning("multirun job without an MLflow parent run (no %s/%s): the sweep's runs are not grouped; "
+                        "see Hydra's SweepCallback warning above", sweep, ml.PARENT_MARKER)
         name = cfg.get("job_name") or name or f"{cfg.variant.name}-seed{cfg.seed}"
         # start_job_run / create_parent_run take the experiment's name, not its id
         self.run_id = ml.start_job_run(self.uri, str(t.experiment), str(name), parent_run_id=parent,
@@ -80,8 +83,16 @@ class SweepCallback(_HydraCallback):
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
         if config.get("tracking") is None or not config.tracking.enabled:
             return
+        from hydra.core.hydra_config import HydraConfig
+
         from . import mlflow_log as ml
 
+        from hydra.conf import HydraConf
+        from omegaconf import OmegaConf
+
+        # before the first job Hydra has not set its config, and paths.* resolve ${hydra:runtime.cwd}
+        if not HydraConfig.initialized() and OmegaConf.get_type(config, "hydra") is HydraConf:
+            HydraConfig.instance().set_config(config)
         t = config.tracking
         uri = ml.tracking_uri(t.uri, t.log_dir)
         sweep = Path(config.hydra.sweep.dir)
