@@ -63,3 +63,38 @@ def test_bench_vision_settings_override_the_tiny_model_size():
     assert s["size"]["patch_size"] == 8 and s["steps"] == 5 and s["image_size"] == tiny["image_size"]
     assert {k: v for k, v in s["size"].items() if k != "patch_size"} == tiny["size"]  # the rest stays model=tiny's
     assert _vision_settings(OmegaConf.create({"bench": {"vision": {}}}))["size"] == tiny["size"]
+
+
+def test_binding_on_renders_with_the_world_palette_paints_only_the_asked_squares():
+    """On a render background, the pixels that change are the squares: the named colour's only when
+    present, always one distractor of another simulator colour; held-out backgrounds are other views."""
+    from dbfly.bench.vision_probe import binding_views, palette, render_backgrounds
+    from dbfly.sim.world import COLOURS
+
+    train, held = render_backgrounds(64, 4, False), render_backgrounds(64, 2, True)
+    assert len(palette("world")) == len(COLOURS) == 11
+    assert all(np.array_equal(a, b) for a, b in zip(train, render_backgrounds(64, 4, False)))  # deterministic
+    assert not any(np.array_equal(h, t) for h in held for t in train)
+    rng = np.random.default_rng(2)
+    for k, named in enumerate(["grey", "white", "pink", "black"]):
+        for present in (True, False):
+            bg = train[k]
+            v, _ = binding_views(rng, 64, (8, 10), named, present, palette("world"), bg)
+            changed = np.any(v != bg, -1)
+            colours = {tuple(int(x) for x in c) for c in v[changed]}
+            assert colours <= {tuple(c) for c in COLOURS.values()}
+            assert (tuple(COLOURS[named]) in colours) == present
+            assert len(colours - {tuple(COLOURS[named])}) == 1  # one distractor colour (a pixel may equal the ground)
+
+
+def test_curriculum_settings_are_checked_and_reported():
+    import pytest
+
+    with pytest.raises(ValueError, match="curriculum"):
+        bench_vision(inits=("lowpass",), seeds=(0,), steps=2, eval_every=1, n_eval=2, batch_size=2, image_size=64,
+                     size=TINY, tasks=("binding",), curriculum=[[10, 20, 2]])
+    r = bench_vision(inits=("lowpass",), seeds=(0,), steps=2, eval_every=1, n_eval=2, batch_size=2, image_size=64,
+                     size=TINY, tasks=("binding",), curriculum=[[10, 20, 1]], square=(3, 8), palette_name="world")
+    t = r["trials"][0]
+    assert t["curriculum"] == [[10, 20, 1]] and t["square"] == [3, 8] and t["palette"] == "world"
+    assert list(r["summary"]) == ["lowpass lr 0.003 binding (11 colours, a distractor)"]

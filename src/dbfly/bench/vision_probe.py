@@ -27,6 +27,40 @@ YES, NO = "yes, in the front view.", "no."
 # so the answer needs the colour word bound to the pixels, not "is there a square"
 BINDING_COLOURS = {"red": (200, 30, 30), "green": (30, 170, 40), "blue": (30, 50, 200), "yellow": (220, 200, 40)}
 TASKS = ("colour", "binding")
+PALETTES = ("probe", "world")  # binding's colours: the 4 above, or the simulator's 11 (sim.world.COLOURS)
+BACKGROUNDS = ("noise", "render")  # grey ground with pixel noise, or views of object-free simulator worlds
+
+
+def palette(name: str) -> dict:
+    if name == "world":
+        from ..sim.world import COLOURS
+
+        return dict(COLOURS)
+    if name != "probe":
+        raise ValueError(f"bench.vision.palette {name!r}: one of {PALETTES}")
+    return dict(BINDING_COLOURS)
+
+
+def render_backgrounds(size: int, n: int, heldout: bool) -> list[np.ndarray]:
+    """Front views of object-free pretraining worlds (their seed space, never a benchmark scene) at
+    random poses 3-40 m up: the scenes' ground, buildings and sky behind the squares."""
+    from ..geometry import yaw_to_quat
+    from ..model.pretrain_data import WORLD_EXTENT, world_seed
+    from ..sim.layout import make_world
+    from ..sim.render import render_views
+    from ..sim.world import STYLES
+
+    out = []
+    for k in range(n):
+        rng = np.random.default_rng(world_seed(7, k, heldout))
+        world = make_world(STYLES[k % len(STYLES)], rng, extent=WORLD_EXTENT)
+        for _ in range(20):  # a pose clear of the buildings
+            p = np.array([*rng.uniform(-WORLD_EXTENT + 20, WORLD_EXTENT - 20, 2), -rng.uniform(3, 40)])
+            if not world.obstacle_hit(p[None], clearance=2.0, include_objects=True)[0]:
+                break
+        front, down = render_views(world, (p, yaw_to_quat(float(rng.uniform(-np.pi, np.pi)))), size=size)
+        out.append((front if k % 2 == 0 else down).rgb)
+    return out
 
 
 def probe_views(rng: np.random.Generator, size: int, colour, square: tuple[int, int], present: bool) -> list[np.ndarray]:
@@ -40,12 +74,15 @@ def probe_views(rng: np.random.Generator, size: int, colour, square: tuple[int, 
 
 
 def binding_views(rng: np.random.Generator, size: int, square: tuple[int, int], named: str,
-                  present: bool) -> list[np.ndarray]:
-    """Grey ground with a distractor square of another colour in one half, and the named colour's
-    square in the other half if present."""
-    v = np.clip(110 + rng.integers(-25, 25, (size, size, 3)), 0, 255).astype(np.uint8)
-    others = [c for c in BINDING_COLOURS if c != named]
-    colours = [BINDING_COLOURS[others[int(rng.integers(len(others)))]]] + ([BINDING_COLOURS[named]] if present else [])
+                  present: bool, colours_by_name: "dict | None" = None, background: "np.ndarray | None" = None,
+                  ) -> list[np.ndarray]:
+    """Grey ground (or `background`) with a distractor square of another colour in one half, and the
+    named colour's square in the other half if present."""
+    pal = colours_by_name or BINDING_COLOURS
+    v = np.clip(110 + rng.integers(-25, 25, (size, size, 3)), 0, 255).astype(np.uint8) if background is None \
+        else background.copy()
+    others = [c for c in pal if c != named]
+    colours = [pal[others[int(rng.integers(len(others)))]]] + ([pal[named]] if present else [])
     halves = rng.permutation(2)
     half = size // 2
     for colour, h in zip(colours, halves):
@@ -55,21 +92,25 @@ def binding_views(rng: np.random.Generator, size: int, square: tuple[int, int], 
     return [v, v]
 
 
-def _example(processor, rng, size, colour, square, train: bool, task: str = "colour"):
+def _example(processor, rng, size, colour, square, train: bool, task: str = "colour", scene: "dict | None" = None):
+    """scene: {"palette": colours by name, "backgrounds": views} of the binding task (None: the 4 colours on noise)."""
     from ..model.encoding import encode_example
 
     present = bool(rng.random() < 0.5)
     a = YES if present else NO
     if task == "binding":
-        named = list(BINDING_COLOURS)[int(rng.integers(len(BINDING_COLOURS)))]
-        question, views = f"Is the {named} car visible?", binding_views(rng, size, square, named, present)
+        pal = (scene or {}).get("palette") or BINDING_COLOURS
+        bgs = (scene or {}).get("backgrounds")
+        named = list(pal)[int(rng.integers(len(pal)))]
+        bg = None if not bgs else bgs[int(rng.integers(len(bgs)))]
+        question, views = f"Is the {named} car visible?", binding_views(rng, size, square, named, present, pal, bg)
     else:
         question, views = QUESTION, probe_views(rng, size, colour, square, present)
     ex = encode_example(processor, pretrain_messages(question, a if train else None), views, train=train)
     return ex, a
 
 
-def _accuracy(model, processor, rng, size, colour, square, n: int, task: str = "colour") -> float:
+def _accuracy(model, processor, rng, size, colour, square, n: int, task: str = "colour", scene=None) -> float:
     import torch
 
     from ..model.encoding import Collator
@@ -78,7 +119,7 @@ def _accuracy(model, processor, rng, size, colour, square, n: int, task: str = "
     ok = 0
     with torch.no_grad():
         for i in range(0, n, 16):
-            batch = [_example(processor, rng, size, colour, square, train=False, task=task)
+            batch = [_example(processor, rng, size, colour, square, train=False, task=task, scene=scene)
                      for _ in range(min(16, n - i))]
             inputs = col([e for e, _ in batch])
             out = model.generate(**inputs, max_new_tokens=10, do_sample=False)
@@ -89,7 +130,8 @@ def _accuracy(model, processor, rng, size, colour, square, n: int, task: str = "
 
 def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 100, colour=(200, 30, 30),
                 square=(10, 64), image_size: int = 128, lr: float = 3e-3, batch_size: int = 16, n_eval: int = 96,
-                size: "dict | None" = None, task: str = "colour", curriculum=()) -> dict:
+                size: "dict | None" = None, task: str = "colour", curriculum=(), palette_name: str = "probe",
+                background: str = "noise") -> dict:
     """One model from scratch: held-out accuracy after every `eval_every` steps, always on
     `square` sizes. `curriculum`: [[lo, hi, steps], ...] trained first (e.g. large squares
     before small ones), counted in `steps` (the last stage, on `square`, gets the rest)."""
@@ -100,6 +142,11 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
         raise ValueError(f"bench.vision.curriculum {curriculum!r}: [[lo, hi, steps], ...] with 1 <= lo <= hi, "
                          f"steps >= 1, fewer steps in all than bench.vision.steps={steps}")
     bounds = np.cumsum([n for *_, n in stages])
+    if background not in BACKGROUNDS:
+        raise ValueError(f"bench.vision.background {background!r}: one of {BACKGROUNDS}")
+    train_scene = {"palette": palette(palette_name),
+                   "backgrounds": render_backgrounds(image_size, 48, False) if background == "render" else None}
+    eval_scene = {**train_scene, "backgrounds": render_backgrounds(image_size, 24, True) if background == "render" else None}
 
     def square_at(step: int):
         k = int(np.searchsorted(bounds, step, side="left"))  # steps 1..bounds[0] are stage 0
@@ -122,7 +169,7 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
     curve, t0 = [], time.perf_counter()
     for step in range(1, steps + 1):
         model.train()
-        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, square_at(step), True, task)[0]
+        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, square_at(step), True, task, train_scene)[0]
                                        for _ in range(batch_size)]))
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -130,10 +177,11 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
         if step % eval_every == 0:
             model.eval()
             acc = _accuracy(model, processor, np.random.default_rng([seed, 0xE7A1]), image_size, colour, square, n_eval,
-                            task)
-            curve.append({"step": step, "accuracy": acc, "loss": round(float(loss), 4)})
+                            task, eval_scene)
+            curve.append({"step": step, "accuracy": acc, "loss": round(float(loss.detach()), 4)})
     return {"patch_init": patch_init, "seed": seed, "colour": list(colour), "task": task, "curve": curve,
-            "square": list(square), "curriculum": [list(st) for st in stages],
+            "square": list(square), "curriculum": [list(st) for st in stages], "palette": palette_name,
+            "background": background,
             "final_accuracy": curve[-1]["accuracy"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
 
 
@@ -150,7 +198,9 @@ def bench_vision(inits=("random", "lowpass"), seeds=(0, 1, 2), steps: int = 400,
             for init in inits:
                 accs = [t["final_accuracy"] for t in trials if t["patch_init"] == init and t["colour"] == list(c)
                         and t["lr"] == float(lr) and t["task"] == task]
-                name = f"rgb{tuple(c)}" if task == "colour" else "binding (4 colours, a distractor)"
+                pal, bg = kw.get("palette_name", "probe"), kw.get("background", "noise")
+                name = f"rgb{tuple(c)}" if task == "colour" else \
+                    f"binding ({len(palette(pal))} colours, a distractor{', on renders' if bg == 'render' else ''})"
                 summary[f"{init} lr {float(lr):g} {name}"] = {
                     "final_accuracy": accs, "mean": float(np.mean(accs)), "learnt (>= 90%)": int(sum(a >= 0.9 for a in accs))}
     return {"steps": steps, "seeds": list(seeds), "summary": summary, "trials": trials}
