@@ -24,6 +24,9 @@ bench:
     colours: [[200, 30, 30]]
     lrs: [3.0e-3, 1.0e-3]  # side by side: the tiny recipe's fine-tuning lr and the pretraining's
     tasks: [colour]  # colour: "is the red car visible?" | binding: the question names 1 of 4 colours, a distractor square is always there
+    # more, added with +: square=[lo,hi] (px, default 10-64), curriculum=[[lo,hi,steps],...] (other sizes first),
+    # palette_name=world (binding over the simulator's 11 colours), background=render (object-free scene views),
+    # size={patch_size:8}, image_size=256
   serve:  # serve suite (not in the default list): dbfly-serve of the tiny model (random weights) on loopback
     clients: 8  # concurrent clients, against dynamic batching (max_batch = clients) and one request at a time
     requests_per_client: 4
