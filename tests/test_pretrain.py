@@ -209,8 +209,7 @@ def test_cli_pretrain_prints_the_accuracy_table(tmp_path):
 
 
 def test_near_poses_stay_within_their_distance():
-    """sample_pose(max_distance=d): every pose lies within d of its object (both branches), and the
-    default bound leaves the draw unchanged (the same random numbers give the same poses)."""
+    """sample_pose(max_distance=d): every pose lies within d of its object (both branches)."""
     from dbfly.model.pretrain_data import MAX_DISTANCE, sample_pose
 
     w = empty_world("city", extent=150.0, background="road")
@@ -220,9 +219,24 @@ def test_near_poses_stay_within_their_distance():
         poses = [p for p in (sample_pose(w, target, rng, d) for _ in range(300)) if p is not None]
         dist = np.array([np.linalg.norm(p - target) for p, _ in poses])
         assert len(poses) > 250 and dist.max() <= d + 1e-6 and dist.min() >= 3.0
-    a = [sample_pose(w, target, np.random.default_rng(5)) for _ in range(1)]
-    b = [sample_pose(w, target, np.random.default_rng(5), MAX_DISTANCE) for _ in range(1)]
-    assert np.array_equal(a[0][0], b[0][0]) and a[0][1] == b[0][1]
+    assert MAX_DISTANCE == 95.0
+
+
+def test_default_draws_are_those_of_before_the_curriculum():
+    """The cached base keeps its hash when pose_max_distance and curriculum are at their defaults, so
+    their draws must be exactly the old ones: digest of every render and question of a small
+    generation, computed with the code of commit ef183b6 (before these settings existed)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    s = pretrain_settings(**TINY_PRE)
+    for heldout in (False, True):
+        views, questions, _ = generate_vqa(s, 64, heldout=heldout)
+        for a, b in views:
+            h.update(a.tobytes()), h.update(b.tobytes())
+        for q in questions:
+            h.update(repr((q.key, q.kind, q.subject, q.question, q.answer)).encode())
+    assert h.hexdigest() == "afbb6f169ec16f09c711f8c161bb45fe9f04606f4eb4b9fccea7de78596e252f"
 
 
 def test_curriculum_stage_draws_other_poses_of_the_same_worlds():

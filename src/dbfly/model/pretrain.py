@@ -184,6 +184,7 @@ def pretrain_model(model, processor, samples, views, settings: dict, log=print, 
     answer-only loss): first each curriculum stage of `stages` ((samples, views, epochs), in
     order), then the main data for settings["epochs"]; returns the loss curve summary."""
     from .encoding import Collator
+    from .module import warmup_cosine
 
     gen = torch.Generator().manual_seed(int(settings["seed"]))
     collate = Collator(processor.tokenizer.pad_token_id, padding_side="right")
@@ -194,8 +195,6 @@ def pretrain_model(model, processor, samples, views, settings: dict, log=print, 
     total = sum(ep * len(loader) for _, loader, ep in phases)
     warmup = int(math.ceil(settings["warmup_ratio"] * total))
     opt = torch.optim.AdamW(model.parameters(), lr=settings["lr"], weight_decay=settings["weight_decay"])
-    from .module import warmup_cosine
-
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, warmup))
     model.train()
     curve, step, t0 = [], 0, time.perf_counter()
@@ -317,11 +316,10 @@ def build_pretrained_tiny(out: Path, image_size: int, tiny_kwargs: dict, setting
     model, processor = load_model_and_processor(out, dtype="float32", device="cpu")
     views, samples, counts = generate_vqa(settings, image_size)
     stages = [generate_vqa(settings, image_size, stage=i) for i in range(len(settings["curriculum"]))]
-    held = {"main": _heldout(settings, image_size, None)}
-    held.update({f"stage {i}": _heldout(settings, image_size, i) for i in range(len(stages))})
-    hs, hv = held["main"][0], held["main"][1]
+    hs, hv, hcounts = _heldout(settings, image_size, None)
+    held_stages = [_heldout(settings, image_size, i) for i in range(len(stages))]  # near poses, per stage
     t_data = time.perf_counter() - t0
-    log(f"pretraining data: {counts} (held out: {held['main'][2]}; curriculum stages: {[c for _, _, c in stages]}), "
+    log(f"pretraining data: {counts} (held out: {hcounts}; curriculum stages: {[c for _, _, c in stages]}), "
         f"{t_data:.0f} s")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(settings["seed"]))
@@ -330,19 +328,19 @@ def build_pretrained_tiny(out: Path, image_size: int, tiny_kwargs: dict, setting
                              stages=[(ss, vv, st["epochs"]) for (vv, ss, _), st in zip(stages, settings["curriculum"])])
     t_eval = time.perf_counter()
     after = grounding_accuracy(answer_questions(model, processor, hs, hv), hs)
+    # grounding where each curriculum stage's poses are (near objects): does it hold there?
+    after_stages = {f"stage {i}": {"pose_max_distance": st["pose_max_distance"],
+                                   **grounding_accuracy(answer_questions(model, processor, q, v), q)}
+                    for i, ((q, v, _), st) in enumerate(zip(held_stages, settings["curriculum"]))}
     model.save_pretrained(out)
     processor.save_pretrained(out)
     report = {"hash": pretrain_hash(tiny_digest, settings), "tiny_hash": tiny_digest, "settings": settings,
-              "format": FORMAT_VERSION, "data": counts, "heldout_data": held["main"][2], "kinds": Counter(s.kind for s in samples),
+              "format": FORMAT_VERSION, "data": counts, "heldout_data": hcounts, "kinds": Counter(s.kind for s in samples),
               "curriculum_data": [c for _, _, c in stages],
-              "training": fit, "heldout_before": before, "heldout": after, "threads": torch.get_num_threads(),
+              "training": fit, "heldout_before": before, "heldout": after, "heldout_stages": after_stages,
+              "threads": torch.get_num_threads(),
               "seconds": {"data": round(t_data, 1), "train": fit["seconds"],
                           "eval": round(time.perf_counter() - t_eval, 1), "total": round(time.perf_counter() - t0, 1)}}
-    # grounding where each curriculum stage's poses are (near objects): does it hold there?
-    report["heldout_stages"] = {name: {"pose_max_distance": settings["curriculum"][int(name.split()[1])]["pose_max_distance"],
-                                       **grounding_accuracy(answer_questions(model, processor, q, v), q)}
-                                for name, (q, v, _) in held.items() if name != "main"}
-    report["seconds"].update(eval=round(time.perf_counter() - t_eval, 1), total=round(time.perf_counter() - t0, 1))
     (out / REPORT_FILE).write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     return report
 

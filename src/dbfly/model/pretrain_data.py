@@ -226,10 +226,10 @@ def sample_pose(world: World, target: np.ndarray, rng: np.random.Generator,
     `max_distance` bounds both (a curriculum's near stage: the object a large share of the view)."""
     yaw = float(rng.uniform(-math.pi, math.pi))
     if rng.random() < 0.3:  # over the target: horizontal offset within the altitude
-        h = float(rng.uniform(3.0, min(40.0, max(3.5, max_distance / math.sqrt(2)))))
+        h = float(rng.uniform(3.0, min(40.0, max_distance / math.sqrt(2))))  # distance <= h * sqrt(2)
         horiz, az = float(rng.uniform(0.0, h)), float(rng.uniform(-math.pi, math.pi))
     else:
-        dist = float(rng.uniform(5.0, max(5.5, max_distance)))
+        dist = float(rng.uniform(5.0, max_distance))  # settings keep max_distance > 5
         h = float(rng.uniform(3.0, max(3.5, min(45.0, 0.7 * dist))))
         horiz = math.sqrt(max(dist**2 - h**2, 1.0))
         az = math.radians(float(rng.uniform(-55.0, 55.0)))

@@ -83,12 +83,11 @@ class SweepCallback(_HydraCallback):
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
         if config.get("tracking") is None or not config.tracking.enabled:
             return
+        from hydra.conf import HydraConf
         from hydra.core.hydra_config import HydraConfig
+        from omegaconf import OmegaConf
 
         from . import mlflow_log as ml
-
-        from hydra.conf import HydraConf
-        from omegaconf import OmegaConf
 
         # before the first job Hydra has not set its config, and paths.* resolve ${hydra:runtime.cwd}
         if not HydraConfig.initialized() and OmegaConf.get_type(config, "hydra") is HydraConf:
