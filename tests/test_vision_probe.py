@@ -98,3 +98,12 @@ def test_curriculum_settings_are_checked_and_reported():
     t = r["trials"][0]
     assert t["curriculum"] == [[10, 20, 1]] and t["square"] == [3, 8] and t["palette"] == "world"
     assert list(r["summary"]) == ["lowpass lr 0.003 binding (11 colours, a distractor)"]
+
+
+def test_curriculum_square_follows_the_stages_in_order():
+    from dbfly.bench.vision_probe import curriculum_square
+
+    stages = [(10, 64, 3), (6, 16, 2)]
+    got = [curriculum_square(stages, (3, 8), t) for t in range(1, 8)]
+    assert got == [(10, 64)] * 3 + [(6, 16)] * 2 + [(3, 8)] * 2
+    assert curriculum_square([], (3, 8), 1) == (3, 8)

@@ -37,13 +37,13 @@ def palette(name: str) -> dict:
 
         return dict(COLOURS)
     if name != "probe":
-        raise ValueError(f"bench.vision.palette {name!r}: one of {PALETTES}")
+        raise ValueError(f"bench.vision.palette_name {name!r}: one of {PALETTES}")
     return dict(BINDING_COLOURS)
 
 
 def render_backgrounds(size: int, n: int, heldout: bool) -> list[np.ndarray]:
-    """Front views of object-free pretraining worlds (their seed space, never a benchmark scene) at
-    random poses 3-40 m up: the scenes' ground, buildings and sky behind the squares."""
+    """Views of object-free pretraining worlds (their seed space, never a benchmark scene) at random
+    poses 3-40 m up, front and down views in turn: the scenes' ground, buildings and sky behind the squares."""
     from ..geometry import yaw_to_quat
     from ..model.pretrain_data import WORLD_EXTENT, world_seed
     from ..sim.layout import make_world
@@ -54,13 +54,24 @@ def render_backgrounds(size: int, n: int, heldout: bool) -> list[np.ndarray]:
     for k in range(n):
         rng = np.random.default_rng(world_seed(7, k, heldout))
         world = make_world(STYLES[k % len(STYLES)], rng, extent=WORLD_EXTENT)
-        for _ in range(20):  # a pose clear of the buildings
+        for _ in range(200):  # a pose clear of the buildings
             p = np.array([*rng.uniform(-WORLD_EXTENT + 20, WORLD_EXTENT - 20, 2), -rng.uniform(3, 40)])
             if not world.obstacle_hit(p[None], clearance=2.0, include_objects=True)[0]:
                 break
+        else:
+            raise RuntimeError(f"render_backgrounds: no pose clear of obstacles in world {k} after 200 tries")
         front, down = render_views(world, (p, yaw_to_quat(float(rng.uniform(-np.pi, np.pi)))), size=size)
         out.append((front if k % 2 == 0 else down).rgb)
     return out
+
+
+def curriculum_square(stages, square, step: int):
+    """The square sizes at training step `step` (1-based): stage k's (lo, hi) for its steps, in order, then `square`."""
+    for lo, hi, n in stages:
+        if step <= n:
+            return lo, hi
+        step -= n
+    return square
 
 
 def probe_views(rng: np.random.Generator, size: int, colour, square: tuple[int, int], present: bool) -> list[np.ndarray]:
@@ -141,16 +152,12 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
     if any(not 1 <= lo <= hi or n < 1 for lo, hi, n in stages) or sum(n for *_, n in stages) >= steps:
         raise ValueError(f"bench.vision.curriculum {curriculum!r}: [[lo, hi, steps], ...] with 1 <= lo <= hi, "
                          f"steps >= 1, fewer steps in all than bench.vision.steps={steps}")
-    bounds = np.cumsum([n for *_, n in stages])
     if background not in BACKGROUNDS:
         raise ValueError(f"bench.vision.background {background!r}: one of {BACKGROUNDS}")
     train_scene = {"palette": palette(palette_name),
                    "backgrounds": render_backgrounds(image_size, 48, False) if background == "render" else None}
     eval_scene = {**train_scene, "backgrounds": render_backgrounds(image_size, 24, True) if background == "render" else None}
 
-    def square_at(step: int):
-        k = int(np.searchsorted(bounds, step, side="left"))  # steps 1..bounds[0] are stage 0
-        return stages[k][:2] if k < len(stages) else square
     import torch
 
     from ..model.encoding import Collator
@@ -169,7 +176,8 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
     curve, t0 = [], time.perf_counter()
     for step in range(1, steps + 1):
         model.train()
-        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, square_at(step), True, task, train_scene)[0]
+        sq = curriculum_square(stages, square, step)
+        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, sq, True, task, train_scene)[0]
                                        for _ in range(batch_size)]))
         opt.zero_grad(set_to_none=True)
         loss.backward()
