@@ -3,7 +3,8 @@
 One code path for the tiny model (:mod:`dbfly.model.tiny`) and a real Qwen3-VL-8B /
 Qwen2.5-VL-7B checkpoint directory: ``AutoModelForImageTextToText.from_pretrained`` and
 ``AutoProcessor.from_pretrained``, both with ``local_files_only=True`` (nothing is ever
-downloaded).
+downloaded). The tiny model's option ``patch_stem=conv`` loads with the class of
+:mod:`dbfly.model.patch_stem`, still through ``from_pretrained``.
 
 Visual tokens per image: Qwen2.5-VL and Qwen3-VL merge 2x2 patches into one token, so an
 image of S x S pixels gives (S / (patch * 2))**2 tokens: (S/32)**2 for Qwen3-VL (patch 16,
@@ -16,6 +17,7 @@ an S that is a multiple of 28 too, e.g. 448, to avoid its rounding);
 """
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import Any, Sequence
@@ -88,11 +90,17 @@ def load_model_and_processor(path: "str | os.PathLike", dtype: Any = "float32", 
     from transformers import AutoModelForImageTextToText
 
     p = _check_model_dir(path, need_weights=True)
+    from .patch_stem import model_class_for
+
+    try:
+        cls = model_class_for(json.loads((p / "config.json").read_text())) or AutoModelForImageTextToText
+    except ValueError as e:  # unreadable JSON or an unknown patch stem
+        raise ModelDirError(f"{str(p / 'config.json')!r}: {e}") from e
     kwargs: dict[str, Any] = {"local_files_only": True, "dtype": resolve_dtype(dtype)}
     if attn_implementation is not None:
         kwargs["attn_implementation"] = attn_implementation
     try:
-        model = AutoModelForImageTextToText.from_pretrained(str(p), **kwargs)
+        model = cls.from_pretrained(str(p), **kwargs)
     except (OSError, ValueError) as e:
         raise ModelDirError(f"cannot load an image-text-to-text model from {str(p)!r}: {e}") from e
     processor = load_processor(p)

@@ -78,7 +78,13 @@ TINY_DEFAULTS: dict[str, Any] = {
     # square is then not learnt in 400 steps, with lowpass it is (reports/benchmarks/issue12_learner.md).
     "patch_init": "lowpass",
     "patch_init_residual": 0.1,  # weight of the random filters kept beside the low-pass ones
+    # patch embedding: "linear" (Qwen3-VL's) or "conv" (dbfly.model.patch_stem: local colour detectors
+    # max-pooled over each patch; departs from the architecture there only). conv takes patch_init=random.
+    "patch_stem": "linear",
+    "stem_channels": [16, 32],  # conv stem: widths of its two 1x1 layers
 }
+# Settings added after bases were cached: left out of the hash at these values, so those bases keep theirs.
+HASH_NEUTRAL: dict[str, Any] = {"patch_stem": "linear", "stem_channels": [16, 32]}
 
 # ----------------------------------------------------------------------------- settings
 
@@ -115,6 +121,13 @@ def tiny_settings(seed: int = 0, image_size: int = 64, **size_overrides) -> dict
         raise ValueError("num_position_embeddings must be a square")
     if s["patch_init"] not in ("lowpass", "random"):
         raise ValueError(f"patch_init must be 'lowpass' or 'random', got {s['patch_init']!r}")
+    if s["patch_stem"] not in ("linear", "conv"):
+        raise ValueError(f"patch_stem must be 'linear' or 'conv', got {s['patch_stem']!r}")
+    if s["patch_stem"] == "conv" and s["patch_init"] != "random":
+        raise ValueError("patch_stem='conv' has no low-pass init: set patch_init='random' with it "
+                         f"(got patch_init={s['patch_init']!r})")
+    if len(s["stem_channels"]) != 2 or any(int(c) < 1 for c in s["stem_channels"]):
+        raise ValueError(f"stem_channels must be 2 positive ints (the widths of the two 1x1 layers), got {s['stem_channels']!r}")
     if s["pretokenize"] not in PRETOKENIZERS:
         raise ValueError(f"pretokenize must be one of {sorted(PRETOKENIZERS)}, got {s['pretokenize']!r}")
     if s["vocab_size"] < 256 + len(QWEN_SPECIAL_TOKENS) + 64:
@@ -135,6 +148,8 @@ def tiny_hash(settings: dict, corpus_sha: "str | None" = None) -> str:
     """12-hex hash of the settings, the builder version, the library versions and the corpus."""
     if corpus_sha is None:
         corpus_sha = _corpus_sha(build_corpus(settings["seed"], settings["corpus_answers"]))
+    if settings.get("patch_stem", "linear") == "linear":
+        settings = {k: v for k, v in settings.items() if not (k in HASH_NEUTRAL and v == HASH_NEUTRAL[k])}
     payload = {"settings": settings, "format": FORMAT_VERSION, "versions": _versions(), "corpus": corpus_sha}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
 
@@ -187,6 +202,8 @@ def build_config(settings: dict, tokenizer):
             patch_size=int(s["patch_size"]), temporal_patch_size=2, spatial_merge_size=2,
             deepstack_visual_indexes=list(s["deepstack_visual_indexes"]),
             num_position_embeddings=s["num_position_embeddings"],
+            **({"patch_stem": "conv", "stem_channels": [int(c) for c in s["stem_channels"]]}
+               if s["patch_stem"] == "conv" else {}),
         ),
         image_token_id=tid("<|image_pad|>"), video_token_id=tid("<|video_pad|>"),
         vision_start_token_id=tid("<|vision_start|>"), vision_end_token_id=tid("<|vision_end|>"),
@@ -232,7 +249,12 @@ def build_tiny_model(out_dir: "str | os.PathLike", seed: int = 0, image_size: in
     tid = tokenizer.convert_tokens_to_ids
     with torch.random.fork_rng(devices=[]):  # leave the caller's global RNG state alone
         torch.manual_seed(settings["seed"])
-        model = Qwen3VLForConditionalGeneration(config)
+        if settings["patch_stem"] == "conv":
+            from .patch_stem import Qwen3VLConvStemForConditionalGeneration
+
+            model = Qwen3VLConvStemForConditionalGeneration(config)
+        else:
+            model = Qwen3VLForConditionalGeneration(config)
         if settings["patch_init"] == "lowpass":
             lowpass_patch_init(model.model.visual.patch_embed.proj.weight, float(settings["patch_init_residual"]))
     model = model.to(torch.float32).eval()

@@ -62,6 +62,7 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full", "Pretrained tiny base (default)", "levers"),
         ("full_dagger", "Pretrained base + 1 DAgger round", "levers"),
         ("full_lr1e-3", "Pretrained base, fine-tuned at lr 1e-3", "levers"),
+        ("full_conv_stem", "Pretrained base with the conv patch stem", "levers"),
     ],
 }
 STUDY_TITLES = {
