@@ -107,3 +107,39 @@ def test_curriculum_square_follows_the_stages_in_order():
     got = [curriculum_square(stages, (3, 8), t) for t in range(1, 8)]
     assert got == [(10, 64)] * 3 + [(6, 16)] * 2 + [(3, 8)] * 2
     assert curriculum_square([], (3, 8), 1) == (3, 8)
+
+
+def test_binding_mask_labels_exactly_the_painted_squares():
+    from dbfly.bench.vision_probe import BINDING_COLOURS, binding_views
+
+    rng = np.random.default_rng(4)
+    names = list(BINDING_COLOURS)
+    for present in (True, False):
+        mask = np.zeros((64, 64), np.int64)
+        bg = np.full((64, 64, 3), 110, np.uint8)  # a flat background no square colour equals
+        front, _ = binding_views(rng, 64, (6, 12), "green", present, background=bg, mask=mask)
+        assert np.array_equal(mask > 0, np.any(front != bg, -1))
+        for label in np.unique(mask[mask > 0]):
+            assert np.all(front[mask == label] == BINDING_COLOURS[names[label - 1]])
+        assert (names.index("green") + 1 in mask) == present
+
+
+def test_token_labels_take_the_majority_square_per_block():
+    from dbfly.bench.vision_probe import token_labels
+
+    m = np.zeros((8, 8), np.int64)
+    m[0:2, 5:8] = 3  # block (0, 1): 6 px of label 3
+    m[4:5, 0:3] = 2  # block (1, 0): 3 px, under the 4 px floor
+    m[4:5, 4:8], m[5:6, 4:7], m[6:8, 4:7] = 1, 2, 2  # block (1, 1): 4 px of 1, 9 of 2
+    assert token_labels(m, 4).tolist() == [0, 3, 0, 2]  # row-major blocks
+
+
+def test_dense_weight_is_checked_and_reported():
+    import pytest
+
+    with pytest.raises(ValueError, match="dense_weight"):
+        bench_vision(inits=("lowpass",), seeds=(0,), steps=1, eval_every=1, n_eval=2, batch_size=2, image_size=64,
+                     size=TINY, tasks=("colour",), dense_weight=1.0)
+    r = bench_vision(inits=("lowpass",), seeds=(0,), steps=2, eval_every=1, n_eval=2, batch_size=2, image_size=64,
+                     size=TINY, tasks=("binding",), dense_weight=1.0)
+    assert r["trials"][0]["dense_weight"] == 1.0 and len(r["trials"][0]["curve"]) == 2

@@ -86,9 +86,10 @@ def probe_views(rng: np.random.Generator, size: int, colour, square: tuple[int, 
 
 def binding_views(rng: np.random.Generator, size: int, square: tuple[int, int], named: str,
                   present: bool, colours_by_name: "dict | None" = None, background: "np.ndarray | None" = None,
-                  ) -> list[np.ndarray]:
+                  mask: "np.ndarray | None" = None) -> list[np.ndarray]:
     """Grey ground (or `background`) with a distractor square of another colour in one half, and the
-    named colour's square in the other half if present."""
+    named colour's square in the other half if present. `mask` (size, size), if given, is filled with
+    each painted square's colour as 1 + its index in the palette (0: no square)."""
     pal = colours_by_name or BINDING_COLOURS
     v = np.clip(110 + rng.integers(-25, 25, (size, size, 3)), 0, 255).astype(np.uint8) if background is None \
         else background.copy()
@@ -100,11 +101,28 @@ def binding_views(rng: np.random.Generator, size: int, square: tuple[int, int], 
         s = int(rng.integers(square[0], min(square[1], half - 1) + 1))
         i, j = int(rng.integers(0, size - s)), int(h * half + rng.integers(0, half - s))
         v[i:i + s, j:j + s] = colour
+        if mask is not None:
+            mask[i:i + s, j:j + s] = 1 + [tuple(c) for c in pal.values()].index(tuple(colour))
     return [v, v]
 
 
-def _example(processor, rng, size, colour, square, train: bool, task: str = "colour", scene: "dict | None" = None):
-    """scene: {"palette": colours by name, "backgrounds": views} of the binding task (None: the 4 colours on noise)."""
+def token_labels(mask: np.ndarray, block: int, min_pixels: int = 4) -> np.ndarray:
+    """Per visual token (block x block pixels, row-major as the merger emits them): the label
+    covering most of its pixels, if at least `min_pixels`; else 0."""
+    h, w = mask.shape[0] // block, mask.shape[1] // block
+    cells = mask[:h * block, :w * block].reshape(h, block, w, block).transpose(0, 2, 1, 3).reshape(h * w, -1)
+    out = np.zeros(h * w, np.int64)
+    for t, c in enumerate(cells):
+        counts = np.bincount(c[c > 0])
+        if len(counts) and counts.max() >= min_pixels:
+            out[t] = int(counts.argmax())
+    return out
+
+
+def _example(processor, rng, size, colour, square, train: bool, task: str = "colour", scene: "dict | None" = None,
+             mask: "np.ndarray | None" = None):
+    """scene: {"palette": colours by name, "backgrounds": views} of the binding task (None: the 4 colours on noise).
+    `mask`: filled with the binding squares' colour labels (binding_views)."""
     from ..model.encoding import encode_example
 
     present = bool(rng.random() < 0.5)
@@ -114,7 +132,7 @@ def _example(processor, rng, size, colour, square, train: bool, task: str = "col
         bgs = (scene or {}).get("backgrounds")
         named = list(pal)[int(rng.integers(len(pal)))]
         bg = None if not bgs else bgs[int(rng.integers(len(bgs)))]
-        question, views = f"Is the {named} car visible?", binding_views(rng, size, square, named, present, pal, bg)
+        question, views = f"Is the {named} car visible?", binding_views(rng, size, square, named, present, pal, bg, mask)
     else:
         question, views = QUESTION, probe_views(rng, size, colour, square, present)
     ex = encode_example(processor, pretrain_messages(question, a if train else None), views, train=train)
@@ -142,7 +160,7 @@ def _accuracy(model, processor, rng, size, colour, square, n: int, task: str = "
 def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 100, colour=(200, 30, 30),
                 square=(10, 64), image_size: int = 128, lr: float = 3e-3, batch_size: int = 16, n_eval: int = 96,
                 size: "dict | None" = None, task: str = "colour", curriculum=(), palette_name: str = "probe",
-                background: str = "noise") -> dict:
+                background: str = "noise", dense_weight: float = 0.0) -> dict:
     """One model from scratch: held-out accuracy after every `eval_every` steps, always on
     `square` sizes. `curriculum`: [[lo, hi, steps], ...] trained first (e.g. large squares
     before small ones), counted in `steps` (the last stage, on `square`, gets the rest)."""
@@ -152,6 +170,8 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
     if any(not 1 <= lo <= hi or n < 1 for lo, hi, n in stages) or sum(n for *_, n in stages) >= steps:
         raise ValueError(f"bench.vision.curriculum {curriculum!r}: [[lo, hi, steps], ...] with 1 <= lo <= hi, "
                          f"steps >= 1, fewer steps in all than bench.vision.steps={steps}")
+    if dense_weight < 0 or (dense_weight > 0 and task != "binding"):
+        raise ValueError(f"bench.vision.dense_weight {dense_weight!r}: >= 0, and > 0 only with task binding")
     if background not in BACKGROUNDS:
         raise ValueError(f"bench.vision.background {background!r}: one of {BACKGROUNDS}")
     train_scene = {"palette": palette(palette_name),
@@ -172,13 +192,27 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
     rng = np.random.default_rng([seed, 0x5EE])
     col = Collator(processor.tokenizer.pad_token_id)
     torch.manual_seed(seed)
-    opt = torch.optim.AdamW(model.parameters(), lr=lr)
+    params = list(model.parameters())
+    if dense_weight > 0:
+        head = torch.nn.Linear(model.config.text_config.hidden_size, 1 + len(train_scene["palette"]))
+        params += list(head.parameters())
+        merged = []
+        model.model.visual.register_forward_hook(lambda mod, inp, out: merged.append(out.pooler_output))
+        block = 2 * int(model.config.vision_config.patch_size)
+    opt = torch.optim.AdamW(params, lr=lr)
     curve, t0 = [], time.perf_counter()
     for step in range(1, steps + 1):
         model.train()
         sq = curriculum_square(stages, square, step)
-        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, sq, True, task, train_scene)[0]
-                                       for _ in range(batch_size)]))
+        masks = [np.zeros((image_size, image_size), np.int64) for _ in range(batch_size)]
+        if dense_weight > 0:
+            merged.clear()  # evaluation's forwards appended too
+        loss = answer_loss(model, col([_example(processor, rng, image_size, colour, sq, True, task, train_scene, m)[0]
+                                       for m in masks]))
+        if dense_weight > 0:
+            labels = torch.from_numpy(np.concatenate([np.tile(token_labels(m, block), 2) for m in masks]))  # both views
+            loss = loss + dense_weight * torch.nn.functional.cross_entropy(head(merged[-1]), labels)
+            merged.clear()
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -188,6 +222,7 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
                             task, eval_scene)
             curve.append({"step": step, "accuracy": acc, "loss": round(float(loss.detach()), 4)})
     return {"patch_init": patch_init, "seed": seed, "colour": list(colour), "task": task, "curve": curve,
+            "dense_weight": float(dense_weight),
             "square": list(square), "curriculum": [list(st) for st in stages], "palette": palette_name,
             "background": background,
             "final_accuracy": curve[-1]["accuracy"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
