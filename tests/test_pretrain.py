@@ -63,7 +63,7 @@ def test_closed_vocabulary_leaves_out_the_unseen_categories_and_style():
     with pytest.raises(ValueError, match="unknown unseen"):
         vocabulary("closed", ["unicorn"], None)
     # a closed pretraining asks about no unseen category
-    _, samples, _ = make_world_samples(0, 0, False, cats, styles, 6, 3, 64)
+    _, samples, _, _ = make_world_samples(0, 0, False, cats, styles, 6, 3, 64)
     assert samples and not any(s.subject.endswith((" horse", " tent")) for s in samples)
 
 
@@ -148,12 +148,12 @@ def test_grounding_accuracy_scores_by_kind_and_fact():
 
 def test_generation_is_deterministic_and_counts_blocked_poses():
     s = pretrain_settings(**TINY_PRE)
-    v1, q1, c1 = generate_vqa(s, 64)
-    v2, q2, c2 = generate_vqa(s, 64)
+    v1, q1, c1, _ = generate_vqa(s, 64)
+    v2, q2, c2, _ = generate_vqa(s, 64)
     assert q1 == q2 and c1 == c2 and all(np.array_equal(a[0], b[0]) for a, b in zip(v1, v2))
     assert c1["renders"] + c1["blocked_poses"] == s["worlds"] * s["poses_per_world"]
     assert all(0 <= q.key < len(v1) for q in q1)
-    hv, hq, _ = generate_vqa(s, 64, heldout=True)  # other worlds
+    hv, hq, _, _ = generate_vqa(s, 64, heldout=True)  # other worlds
     assert not any(np.array_equal(hv[0][0], v[0]) for v in v1)
 
 
@@ -231,7 +231,7 @@ def test_default_draws_are_those_of_before_the_curriculum():
     h = hashlib.sha256()
     s = pretrain_settings(**TINY_PRE)
     for heldout in (False, True):
-        views, questions, _ = generate_vqa(s, 64, heldout=heldout)
+        views, questions, _, _ = generate_vqa(s, 64, heldout=heldout)
         for a, b in views:
             h.update(a.tobytes()), h.update(b.tobytes())
         for q in questions:
@@ -241,8 +241,8 @@ def test_default_draws_are_those_of_before_the_curriculum():
 
 def test_curriculum_stage_draws_other_poses_of_the_same_worlds():
     s = pretrain_settings(**TINY_PRE, curriculum=[{"pose_max_distance": 20, "epochs": 1}])
-    main_v, main_q, _ = generate_vqa(s, 64)
-    st_v, st_q, st_c = generate_vqa(s, 64, stage=0)
+    main_v, main_q, _, _ = generate_vqa(s, 64)
+    st_v, st_q, st_c, _ = generate_vqa(s, 64, stage=0)
     assert st_c["worlds"] == s["worlds"] and st_q
     assert not any(np.array_equal(a[0], b[0]) for a in main_v for b in st_v)  # other poses
     # the same worlds: the objects the stage's views show are objects the main stage's views show too
@@ -283,3 +283,63 @@ def test_curriculum_trains_its_stages_first_in_one_schedule(tmp_path):
     assert plain == pretrain_hash("t", pretrain_settings(**TINY_PRE, curriculum=[], pose_max_distance=95.0))
     assert len({plain, pretrain_hash("t", pretrain_settings(**TINY_PRE, curriculum=cur)),
                 pretrain_hash("t", pretrain_settings(**TINY_PRE, pose_max_distance=40.0))}) == 3
+
+
+# ----------------------------------------------------------------------------- dense grounding
+
+
+def test_render_token_labels_by_hand():
+    from dbfly.model.pretrain_data import render_token_labels
+
+    ids = np.full((8, 8), 1, np.int32)  # ground id 1, a building 7, named objects 5 and 9
+    ids[0:2, 0:3] = 5  # block (0, 0): 6 px of object 5
+    ids[0:4, 4:8] = 7  # block (0, 1): the building only -> no label
+    ids[4, 0] = 9  # block (1, 0): 1 px of 9, under MIN_PIXELS = 2
+    ids[4:6, 4:6], ids[6:8, 4:7] = 5, 9  # block (1, 1): 4 px of 5, 6 of 9
+    got = render_token_labels(ids, 4, {5: (2, 3), 9: (1, 1)})
+    assert got.tolist() == [[2, 3], [0, 0], [0, 0], [1, 1]]
+    assert render_token_labels(ids, 4, {}).tolist() == [[0, 0]] * 4  # a world without named objects
+
+
+def test_token_labels_leave_the_draw_alone_and_name_only_visible_objects():
+    """The labels add nothing to the random draw (views and questions as without them), one per
+    render and view, and every label is the (category, colour) of an object the questions say is in that view."""
+    from dbfly.sim.world import COLOURS, OBJECT_CATEGORIES
+
+    args = (0, 0, False, *vocabulary("open"), 8, 3, 64, {"visible": 1.0})
+    v0, q0, c0, none = make_world_samples(*args)
+    v1, q1, c1, labels = make_world_samples(*args, token_block=32)
+    assert none is None and q0 == q1 and c0 == c1 and all(np.array_equal(a[0], b[0]) for a, b in zip(v0, v1))
+    assert len(labels) == len(v1) and all(lab.shape == (2, 4, 2) for lab in labels)
+    cats, cols = list(OBJECT_CATEGORIES), list(COLOURS)
+    checked = 0
+    for q in q1:
+        if q.answer == NOT_VISIBLE:
+            continue
+        colour, category = q.subject.split(" ", 1)
+        for view, name in ((0, "front"), (1, "downward")):
+            if (cats.index(category) + 1, cols.index(colour) + 1) in {tuple(t) for t in labels[q.key][view]}:
+                assert name in q.answer or "both" in q.answer, (q.answer, view)
+                checked += 1
+    assert checked > 0
+
+
+def test_dense_grounding_trains_its_heads_and_leaves_a_plain_base(tmp_path):
+    from dbfly.model.pretrain import pretrain_hash
+
+    p = ensure_pretrained_tiny(tmp_path, 64, {"seed": 0}, {**TINY_PRE, "dense_weight": 1.0}, log=lambda *_: None)
+    report = json.loads((p / REPORT_FILE).read_text())
+    curve = report["training"]["loss_curve"]
+    assert curve and all(np.isfinite(c["dense_loss"]) and c["dense_loss"] < c["loss"] for c in curve)
+    from safetensors.numpy import load_file
+
+    plain = ensure_pretrained_tiny(tmp_path, 64, {"seed": 0}, TINY_PRE, log=lambda *_: None)
+    a, b = load_file(p / "model.safetensors"), load_file(plain / "model.safetensors")
+    assert a.keys() == b.keys()  # no head saved: a plain Qwen3-VL
+    assert any(not np.array_equal(a[k], b[k]) for k in a if "visual" in k)
+    assert "dense_loss" not in json.loads((plain / REPORT_FILE).read_text())["training"]["loss_curve"][0]
+    h0 = pretrain_hash("t", pretrain_settings(**TINY_PRE))
+    assert h0 == pretrain_hash("t", pretrain_settings(**TINY_PRE, dense_weight=0))  # the no-op keeps the hash
+    assert h0 != pretrain_hash("t", pretrain_settings(**TINY_PRE, dense_weight=0.5))
+    with pytest.raises(ValueError, match="dense_weight"):
+        pretrain_settings(dense_weight=-1)

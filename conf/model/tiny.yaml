@@ -43,3 +43,4 @@ pretrain:
   workers: 2
   pose_max_distance: 95.0  # m: poses drawn up to this far from their object (the benchmark starts 20-90 m away)
   curriculum: []  # stages before the main one, e.g. [{pose_max_distance: 25, epochs: 1}]: objects near first
+  dense_weight: 0.0  # > 0: a dense grounding loss (each visual token's object category and colour, from the render masks)

@@ -9,6 +9,12 @@ on renders of other worlds, and saves it into ``<cache>/tiny-qwen3vl-<tiny hash>
 with ``pretrain_report.json``. The hash covers the tiny model's settings and every pretraining
 setting, so a change rebuilds and an unchanged setting reuses. Deterministic: the same
 settings and thread count give byte-identical weights.
+
+``dense_weight`` > 0 adds a dense grounding loss beside the answers (:class:`DenseGrounding`):
+the vision tower's merged tokens learn, through linear heads dropped afterwards, the category
+and colour of the named object each token covers (from the renderer's object masks). A real
+VLM's vision encoder arrives knowing what is where; the answers alone teach the tiny one too
+slowly (the vision probe on scene backgrounds: 55 / 71 / 49 % without, 78 / 88 / 75 % with).
 """
 from __future__ import annotations
 
@@ -58,6 +64,11 @@ PRETRAIN_DEFAULTS: dict = {
     # stages trained before the main one, in order, each on its own poses of the same worlds:
     # [{pose_max_distance: 25, epochs: 1}] first shows the objects near (a large share of the view)
     "curriculum": [],
+    # > 0: beside the answers, a dense grounding loss of this weight: linear heads on the vision
+    # tower's merged tokens learn each token's (category, colour) from the renderer's object masks
+    # (pretrain_data.render_token_labels). It stands in for the pretrained vision encoder a VLM
+    # arrives with; the heads are dropped, the saved base is a plain Qwen3-VL.
+    "dense_weight": 0.0,
 }
 
 
@@ -71,6 +82,9 @@ def pretrain_settings(**overrides) -> dict:
     for k in ("worlds", "poses_per_world", "questions_per_view", "heldout_worlds", "epochs", "batch_size", "workers"):
         if not isinstance(s[k], int) or isinstance(s[k], bool) or s[k] < (0 if k == "heldout_worlds" else 1):
             raise ValueError(f"model.pretrain.{k} must be an integer >= {0 if k == 'heldout_worlds' else 1}, got {s[k]!r}")
+    if isinstance(s["dense_weight"], bool) or not isinstance(s["dense_weight"], (int, float)) or s["dense_weight"] < 0:
+        raise ValueError(f"model.pretrain.dense_weight must be a number >= 0, got {s['dense_weight']!r}")
+    s["dense_weight"] = float(s["dense_weight"])
     if not s["lr"] > 0:
         raise ValueError(f"model.pretrain.lr must be > 0, got {s['lr']!r}")
     s["pose_max_distance"] = _distance("model.pretrain.pose_max_distance", s["pose_max_distance"])
@@ -105,6 +119,8 @@ def pretrain_hash(tiny_digest: str, settings: dict) -> str:
         shaping.pop("curriculum")
     if shaping["pose_max_distance"] == MAX_DISTANCE:
         shaping.pop("pose_max_distance")
+    if shaping["dense_weight"] == 0.0:
+        shaping.pop("dense_weight")
     payload = {"tiny": tiny_digest, "settings": shaping, "format": FORMAT_VERSION}
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:12]
 
@@ -117,20 +133,22 @@ _GEN: dict = {}
 def _world_job(index: int):
     g = _GEN
     return index, make_world_samples(g["seed"], index, g["heldout"], g["categories"], g["styles"], g["poses"],
-                                     g["questions"], g["image_size"], g["kinds"], g["max_distance"], g["stream"])
+                                     g["questions"], g["image_size"], g["kinds"], g["max_distance"], g["stream"],
+                                     g["token_block"])
 
 
 def generate_vqa(settings: dict, image_size: int, heldout: bool = False, stage: "int | None" = None,
-                 ) -> tuple[list, list, dict]:
-    """(views, samples, counts) over the training worlds (or the held-out ones): the main
-    stage's poses, or curriculum stage `stage`'s (its own draw of poses in the same worlds).
+                 token_block: int = 0) -> tuple[list, list, dict, "list | None"]:
+    """(views, samples, counts, token labels) over the training worlds (or the held-out ones):
+    the main stage's poses, or curriculum stage `stage`'s (its own draw of poses in the same worlds).
+    Token labels (per render, for the dense grounding loss) only with `token_block` > 0, else None.
     Worlds are rendered in `workers` forked processes; the order of the result is the world order."""
     cats, styles = vocabulary(settings["vocabulary"], settings["unseen_categories"], settings["unseen_style"])
     n = settings["heldout_worlds"] if heldout else settings["worlds"]
     dist = settings["pose_max_distance"] if stage is None else settings["curriculum"][stage]["pose_max_distance"]
     _GEN.update(seed=settings["seed"], heldout=heldout, categories=cats, styles=styles, poses=settings["poses_per_world"],
                 questions=settings["questions_per_view"], image_size=int(image_size), kinds=settings["kinds"],
-                max_distance=float(dist), stream=0 if stage is None else stage + 1)
+                max_distance=float(dist), stream=0 if stage is None else stage + 1, token_block=int(token_block))
     try:
         if settings["workers"] > 1 and n > 1 and sys.platform == "linux":
             import multiprocessing as mp
@@ -141,22 +159,25 @@ def generate_vqa(settings: dict, image_size: int, heldout: bool = False, stage: 
             results = dict(_world_job(i) for i in range(n))
     finally:
         _GEN.clear()
-    views, samples, counts = [], [], Counter()
+    views, samples, counts, labels = [], [], Counter(), []
     for i in range(n):
-        v, ss, c = results[i]
+        v, ss, c, lab = results[i]
         base = len(views)
         views += v
+        labels += lab or []
         samples += [type(s)(s.key + base, s.kind, s.subject, s.question, s.answer) for s in ss]
         counts.update(c)
     counts.update(worlds=n, renders=len(views), questions=len(samples))
-    return views, samples, dict(counts)
+    return views, samples, dict(counts), (labels if token_block else None)
 
 
 class VQADataset(Dataset):
-    """Encodes (question chat, the render's two views, answer); text encodings are cached."""
+    """Encodes (question chat, the render's two views, answer); text encodings are cached.
+    With `labels` (per render, generate_vqa's token labels) each example also carries
+    ``token_labels`` ((2 x tokens, 2): front then down, as the views' tokens are ordered)."""
 
-    def __init__(self, samples, views, processor):
-        self.samples, self.views, self.processor = samples, views, processor
+    def __init__(self, samples, views, processor, labels=None):
+        self.samples, self.views, self.processor, self.labels = samples, views, processor, labels
         self._text: dict = {}
 
     def __len__(self) -> int:
@@ -170,48 +191,110 @@ class VQADataset(Dataset):
         if i in self._text:
             ex = dict(self._text[i])
             ex.update(image_inputs(self.processor, ims, expect_grid=ex["image_grid_thw"]))
-            return ex
-        ex = encode_example(self.processor, pretrain_messages(s.question, s.answer), ims, train=True)
-        self._text[i] = {k: v for k, v in ex.items() if k != "pixel_values"}
+        else:
+            ex = encode_example(self.processor, pretrain_messages(s.question, s.answer), ims, train=True)
+            self._text[i] = {k: v for k, v in ex.items() if k != "pixel_values"}
+        if self.labels is not None:
+            ex["token_labels"] = torch.from_numpy(self.labels[s.key].reshape(-1, 2).astype(np.int64))
         return ex
+
+
+class _DenseCollator:
+    """The Collator, with the examples' token labels concatenated in example order (the order of their tokens)."""
+
+    def __init__(self, collate):
+        self.collate = collate
+
+    def __call__(self, examples):
+        examples = [dict(ex) for ex in examples]
+        labels = [ex.pop("token_labels") for ex in examples] if "token_labels" in examples[0] else None
+        batch = self.collate(examples)
+        if labels is not None:
+            batch["token_labels"] = torch.cat(labels)
+        return batch
+
+
+class DenseGrounding(torch.nn.Module):
+    """The dense grounding heads on the vision tower's merged tokens (a forward hook keeps them):
+    cross-entropy of each token's category and colour, averaged. Dropped after pretraining."""
+
+    def __init__(self, model, weight: float):
+        from .pretrain_data import COLOURS, OBJECT_CATEGORIES
+
+        super().__init__()
+        hidden = int(model.config.text_config.hidden_size)
+        self.category = torch.nn.Linear(hidden, 1 + len(OBJECT_CATEGORIES))
+        self.colour = torch.nn.Linear(hidden, 1 + len(COLOURS))
+        self.weight, self._merged = float(weight), []
+        self._hook = model.model.visual.register_forward_hook(lambda mod, inp, out: self._merged.append(out.pooler_output))
+
+    def loss(self, labels: torch.Tensor) -> torch.Tensor:
+        tokens, self._merged = self._merged[-1], []
+        if tokens.shape[0] != labels.shape[0]:
+            raise ValueError(f"dense grounding: {tokens.shape[0]} visual tokens, {labels.shape[0]} token labels")
+        f = torch.nn.functional.cross_entropy
+        return 0.5 * (f(self.category(tokens), labels[:, 0]) + f(self.colour(tokens), labels[:, 1]))
+
+    def remove(self) -> None:
+        self._hook.remove()
 
 
 # ----------------------------------------------------------------------------- training
 
 
-def pretrain_model(model, processor, samples, views, settings: dict, log=print, stages=()) -> dict:
+def pretrain_model(model, processor, samples, views, settings: dict, log=print, stages=(), labels=None) -> dict:
     """Full training on the questions (AdamW, linear warmup + cosine over every stage, the
-    answer-only loss): first each curriculum stage of `stages` ((samples, views, epochs), in
-    order), then the main data for settings["epochs"]; returns the loss curve summary."""
+    answer-only loss): first each curriculum stage of `stages` ((samples, views, epochs[, labels]),
+    in order), then the main data for settings["epochs"]; returns the loss curve summary.
+    settings["dense_weight"] > 0 adds the dense grounding loss (needs each phase's token labels)."""
     from .encoding import Collator
     from .module import warmup_cosine
 
     gen = torch.Generator().manual_seed(int(settings["seed"]))
-    collate = Collator(processor.tokenizer.pad_token_id, padding_side="right")
-    phases = [(f"stage {i}", DataLoader(VQADataset(ss, vv, processor), batch_size=settings["batch_size"], shuffle=True,
-                                        generator=gen, collate_fn=collate), ep) for i, (ss, vv, ep) in enumerate(stages)]
-    phases.append(("main", DataLoader(VQADataset(samples, views, processor), batch_size=settings["batch_size"],
-                                      shuffle=True, generator=gen, collate_fn=collate), settings["epochs"]))
+    collate = _DenseCollator(Collator(processor.tokenizer.pad_token_id, padding_side="right"))
+    dense = settings.get("dense_weight", 0.0) > 0
+    phase_data = [(f"stage {i}", st) for i, st in enumerate(stages)] + \
+        [("main", (samples, views, settings["epochs"], labels))]
+    phases = []
+    for name, (ss, vv, ep, *lab) in phase_data:
+        lab = lab[0] if lab else None
+        if dense and lab is None:
+            raise ValueError(f"model.pretrain.dense_weight > 0 needs token labels for the {name} data")
+        ds = VQADataset(ss, vv, processor, lab if dense else None)
+        phases.append((name, DataLoader(ds, batch_size=settings["batch_size"], shuffle=True, generator=gen,
+                                        collate_fn=collate), ep))
     total = sum(ep * len(loader) for _, loader, ep in phases)
     warmup = int(math.ceil(settings["warmup_ratio"] * total))
-    opt = torch.optim.AdamW(model.parameters(), lr=settings["lr"], weight_decay=settings["weight_decay"])
+    heads = DenseGrounding(model, settings["dense_weight"]) if dense else None
+    params = list(model.parameters()) + (list(heads.parameters()) if heads is not None else [])
+    opt = torch.optim.AdamW(params, lr=settings["lr"], weight_decay=settings["weight_decay"])
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: warmup_cosine(s, total, warmup))
     model.train()
     curve, step, t0 = [], 0, time.perf_counter()
-    for name, loader, epochs in phases:
-        for epoch in range(epochs):
-            step = _epoch(model, loader, opt, sched, step, total, curve, f"{name} epoch {epoch}", t0, log)
+    try:
+        for name, loader, epochs in phases:
+            for epoch in range(epochs):
+                step = _epoch(model, loader, opt, sched, step, total, curve, f"{name} epoch {epoch}", t0, log, heads)
+    finally:
+        if heads is not None:
+            heads.remove()
     model.eval()
     return {"steps": step, "samples_seen": step * settings["batch_size"], "loss_curve": curve,
             "final_loss": curve[-1]["loss"] if curve else float("nan"), "seconds": round(time.perf_counter() - t0, 1)}
 
 
-def _epoch(model, loader, opt, sched, step: int, total: int, curve: list, name: str, t0: float, log) -> int:
+def _epoch(model, loader, opt, sched, step: int, total: int, curve: list, name: str, t0: float, log,
+           heads: "DenseGrounding | None" = None) -> int:
     from .module import answer_loss
 
-    run = 0.0
+    run, run_dense = 0.0, 0.0
     for k, batch in enumerate(loader):
+        token_labels = batch.pop("token_labels", None)
         loss = answer_loss(model, batch)
+        if heads is not None:
+            dense = heads.loss(token_labels)
+            run_dense += dense.item()
+            loss = loss + heads.weight * dense
         if not torch.isfinite(loss):
             raise FloatingPointError(f"pretraining loss is {loss.item()} at step {step}")
         opt.zero_grad(set_to_none=True)
@@ -222,8 +305,10 @@ def _epoch(model, loader, opt, sched, step: int, total: int, curve: list, name: 
         run += loss.item()
         if (k + 1) % 100 == 0 or k + 1 == len(loader):
             curve.append({"step": step, "phase": name, "loss": run / ((k % 100) + 1)})
+            if heads is not None:  # "loss" stays the total; the dense part beside it
+                curve[-1]["dense_loss"] = run_dense / ((k % 100) + 1)
             log(f"pretrain {name} step {step}/{total} loss {curve[-1]['loss']:.4f} ({time.perf_counter() - t0:.0f} s)")
-            run = 0.0
+            run, run_dense = 0.0, 0.0
     return step
 
 
@@ -299,7 +384,7 @@ def _valid(final: Path, digest: str) -> bool:
 
 def _heldout(settings: dict, image_size: int, stage: "int | None") -> tuple[list, list, dict]:
     """(questions, views, counts): `heldout_questions` questions drawn from the held-out worlds' renders."""
-    hv, hs, hcounts = generate_vqa(settings, image_size, heldout=True, stage=stage)
+    hv, hs, hcounts, _ = generate_vqa(settings, image_size, heldout=True, stage=stage)
     rng = np.random.default_rng([settings["seed"], 0xE7A1] + ([] if stage is None else [stage + 1]))
     hs = [hs[i] for i in sorted(rng.choice(len(hs), size=min(len(hs), settings["heldout_questions"]), replace=False))]
     return hs, hv, hcounts
@@ -314,18 +399,21 @@ def build_pretrained_tiny(out: Path, image_size: int, tiny_kwargs: dict, setting
     build_tiny_model(out, image_size=image_size, **tiny_kwargs)
     tiny_digest = read_stamp(out)["hash"]
     model, processor = load_model_and_processor(out, dtype="float32", device="cpu")
-    views, samples, counts = generate_vqa(settings, image_size)
-    stages = [generate_vqa(settings, image_size, stage=i) for i in range(len(settings["curriculum"]))]
+    vc = model.config.vision_config  # a merged token covers (patch x merge)^2 pixels
+    block = int(vc.patch_size) * int(vc.spatial_merge_size) if settings["dense_weight"] > 0 else 0
+    views, samples, counts, labels = generate_vqa(settings, image_size, token_block=block)
+    stages = [generate_vqa(settings, image_size, stage=i, token_block=block) for i in range(len(settings["curriculum"]))]
     hs, hv, hcounts = _heldout(settings, image_size, None)
     held_stages = [_heldout(settings, image_size, i) for i in range(len(stages))]  # near poses, per stage
     t_data = time.perf_counter() - t0
-    log(f"pretraining data: {counts} (held out: {hcounts}; curriculum stages: {[c for _, _, c in stages]}), "
+    log(f"pretraining data: {counts} (held out: {hcounts}; curriculum stages: {[c for _, _, c, _ in stages]}), "
         f"{t_data:.0f} s")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(int(settings["seed"]))
         before = grounding_accuracy(answer_questions(model, processor, hs, hv), hs)
-        fit = pretrain_model(model, processor, samples, views, settings, log=log,
-                             stages=[(ss, vv, st["epochs"]) for (vv, ss, _), st in zip(stages, settings["curriculum"])])
+        fit = pretrain_model(model, processor, samples, views, settings, log=log, labels=labels,
+                             stages=[(ss, vv, st["epochs"], lab)
+                                     for (vv, ss, _, lab), st in zip(stages, settings["curriculum"])])
     t_eval = time.perf_counter()
     after = grounding_accuracy(answer_questions(model, processor, hs, hv), hs)
     # grounding where each curriculum stage's poses are (near objects): does it hold there?
@@ -336,7 +424,7 @@ def build_pretrained_tiny(out: Path, image_size: int, tiny_kwargs: dict, setting
     processor.save_pretrained(out)
     report = {"hash": pretrain_hash(tiny_digest, settings), "tiny_hash": tiny_digest, "settings": settings,
               "format": FORMAT_VERSION, "data": counts, "heldout_data": hcounts, "kinds": Counter(s.kind for s in samples),
-              "curriculum_data": [c for _, _, c in stages],
+              "curriculum_data": [c for _, _, c, _ in stages],
               "training": fit, "heldout_before": before, "heldout": after, "heldout_stages": after_stages,
               "threads": torch.get_num_threads(),
               "seconds": {"data": round(t_data, 1), "train": fit["seconds"],

@@ -39,7 +39,7 @@ from ..sim.layout import make_world
 from ..sim.world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, sample_object_position
 
 __all__ = ["PRETRAIN_SEED_BASE", "QUESTION_KINDS", "SYSTEM_PROMPT", "VQASample", "ViewFacts", "world_seed",
-           "vocabulary", "object_facts", "answer", "question", "make_world_samples", "corpus_texts", "pretrain_messages"]
+           "vocabulary", "object_facts", "answer", "question", "make_world_samples", "render_token_labels", "corpus_texts", "pretrain_messages"]
 
 # World seeds of the pretraining data start here. Benchmark scenes use seed * 1000 + < 1000
 # (sim.benchmark.scene_specs): disjoint for every benchmark seed below 2 million.
@@ -263,14 +263,15 @@ def check_shares(shares: dict) -> dict:
 
 def make_world_samples(seed: int, index: int, heldout: bool, categories: list[str], styles: list[str], poses: int,
                        questions: int, image_size: int, shares: "dict | None" = None,
-                       max_distance: float = MAX_DISTANCE, stream: int = 0,
-                       ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[VQASample], dict]:
+                       max_distance: float = MAX_DISTANCE, stream: int = 0, token_block: int = 0,
+                       ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[VQASample], dict, "list[np.ndarray] | None"]:
     """The renders and questions of one pretraining world (deterministic in its arguments).
 
     `stream` > 0 draws another set of poses and questions in the same world (a curriculum
     stage), with poses up to `max_distance` from their object.
     Returns (views per render, samples with `key` = render index in this world, counts of
-    the poses that were blocked)."""
+    the poses that were blocked, per render its views' token labels if `token_block` > 0
+    (:func:`render_token_labels`), else None)."""
     wseed = world_seed(seed, index, heldout)
     rng = np.random.default_rng(wseed)
     world = make_world(styles[int(rng.integers(len(styles)))], np.random.default_rng(wseed), extent=WORLD_EXTENT)
@@ -278,7 +279,9 @@ def make_world_samples(seed: int, index: int, heldout: bool, categories: list[st
     info = {oid: world.object_info(oid) for oid in ids}
     if stream:  # the same world and objects, an independent draw of poses and questions
         rng = np.random.default_rng([wseed, int(stream)])
-    views, samples, blocked = [], [], 0
+    views, samples, blocked, labels = [], [], 0, []
+    named = {oid: (list(OBJECT_CATEGORIES).index(info[oid]["category"]) + 1, list(COLOURS).index(info[oid]["colour_name"]) + 1)
+             for oid in ids}
     for _ in range(poses):
         subject_id = ids[int(rng.integers(len(ids)))]
         pose = sample_pose(world, info[subject_id]["center"], rng, max_distance)
@@ -289,6 +292,8 @@ def make_world_samples(seed: int, index: int, heldout: bool, categories: list[st
         front, down = render_views(world, (p, yaw_to_quat(yaw)), size=image_size)
         key = len(views)
         views.append((front.rgb, down.rgb))
+        if token_block:
+            labels.append(np.stack([render_token_labels(v.object_id, token_block, named) for v in (front, down)]))
         facts = {oid: object_facts(world, oid, p, yaw, front.object_id, down.object_id) for oid in ids}
         seen = [oid for oid in ids if facts[oid].visible]
         asked: set = set()
@@ -305,4 +310,27 @@ def make_world_samples(seed: int, index: int, heldout: bool, categories: list[st
                 continue
             asked.add((kind, subject))
             samples.append(VQASample(key, kind, subject, question(kind, subject), answer(kind, facts.get(oid))))
-    return views, samples, {"blocked_poses": blocked, "objects": len(ids)}
+    return views, samples, {"blocked_poses": blocked, "objects": len(ids)}, (labels if token_block else None)
+
+
+def render_token_labels(object_id: np.ndarray, block: int, named: dict, min_pixels: int = MIN_PIXELS) -> np.ndarray:
+    """(tokens, 2) int8: per visual token (a block x block square of the view, row-major as
+    Qwen3-VL's merger emits them), the (category, colour) of the named object covering most of
+    its pixels, each as 1 + its index in OBJECT_CATEGORIES / COLOURS; (0, 0) where no named
+    object covers `min_pixels` (the ground, buildings, sky). The dense targets of
+    model.pretrain.dense_weight: where each named thing is, as a VLM's encoder arrives knowing."""
+    h, w = object_id.shape[0] // block, object_id.shape[1] // block
+    oids = np.array(sorted(named), dtype=object_id.dtype)
+    table = np.array([(0, 0)] + [named[o] for o in oids], np.int8)
+    pos = np.searchsorted(oids, object_id)
+    hit = (pos < len(oids)) & (oids[np.minimum(pos, len(oids) - 1)] == object_id) if len(oids) else \
+        np.zeros(object_id.shape, bool)
+    idx = np.where(hit, pos + 1, 0)[:h * block, :w * block]
+    cells = idx.reshape(h, block, w, block).transpose(0, 2, 1, 3).reshape(h * w, -1)
+    out = np.zeros((h * w, 2), np.int8)
+    for t, c in enumerate(cells):
+        counts = np.bincount(c, minlength=len(table))
+        counts[0] = 0
+        if counts.max() >= min_pixels:
+            out[t] = table[int(counts.argmax())]
+    return out
