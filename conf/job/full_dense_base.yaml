@@ -1,0 +1,10 @@
+# @package _global_
+# The full variant fine-tuned from a base pretrained with the dense grounding loss beside the
+# answers (model.pretrain.dense_weight: each visual token's object category and colour, from the
+# render masks; issue 12). The base is its own hash, built once; fine-tuning is the default recipe.
+defaults:
+  - override /variant: full
+model:
+  pretrain:
+    dense_weight: 1.0
+job_name: full_dense_base
