@@ -1,8 +1,10 @@
 # @package _global_
 # The embedded learner's levers side by side over seeds (issue 12): the full variant fine-tuned
-# from the random-init tiny model, from the pretrained base (the default), and from the
-# pretrained base with one DAgger round. Jobs run one at a time (basic launcher, both cores), so
-# each job's time is its own. Run:
+# from the random-init tiny model, from the pretrained base (the default), from the pretrained
+# base with one DAgger round, at lr 1e-3, and from bases pretrained with dense grounding
+# (linear patch embedding, or the conv patch stem). One lever alone:
+# 'hydra.sweeper.rows=["job=full_conv_dense"]'. Jobs run one at a time (basic launcher, both
+# cores), so each job's time is its own. Run:
 #   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
 #   dbfly-report report.sweep_dir=<sweep dir> report.studies=[learner_levers]
 #   dbfly-eval compare +a=<sweep>/<full run> +b=<sweep>/<full_random_init run>   (paired, per seed)
@@ -12,6 +14,6 @@ study: learner_levers
 hydra:
   mode: MULTIRUN
   sweeper:
-    rows: [job=full_random_init, variant=full, job=full_dagger, job=full_lr1e-3]
+    rows: [job=full_random_init, variant=full, job=full_dagger, job=full_lr1e-3, job=full_dense_base, job=full_conv_dense]
     params:
       seed: 42,1,2

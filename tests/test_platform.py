@@ -127,6 +127,10 @@ def test_learner_levers_and_embedded_ablation_studies():
     cfg = compose_train(["experiment=learner_levers"])
     assert set(study_rows(cfg)) == {k for k, *_ in STUDIES["learner_levers"]}
     assert str(cfg.hydra.sweeper.params["seed"]).split(",") == ["42", "1", "2"]
+    conv = compose_train(["job=full_conv_dense"])  # the lever reaches the base's settings, the recipe stays
+    assert conv.model.size.patch_stem == "conv" and conv.model.size.patch_init == "random"
+    assert conv.model.pretrain.dense_weight == 1.0 and conv.variant.name == "full"
+    assert conv.train == compose_train([]).train and compose_train([]).model.pretrain.dense_weight == 0.0
     cfg = compose_train(["experiment=embedded_ablation"])
     jobs = set(study_rows(cfg))
     variants = {"full", "wo_vgsd", "wo_smdc", "wo_corr", "wo_stop", "wo_s", "wo_cv", "wo_cvs"}

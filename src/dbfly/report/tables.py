@@ -62,7 +62,6 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full", "Pretrained tiny base (default)", "levers"),
         ("full_dagger", "Pretrained base + 1 DAgger round", "levers"),
         ("full_lr1e-3", "Pretrained base, fine-tuned at lr 1e-3", "levers"),
-        ("full_conv_stem", "Pretrained base with the conv patch stem", "levers"),
         ("full_dense_base", "Base pretrained with dense grounding", "levers"),
         ("full_conv_dense", "Conv patch stem + dense grounding base", "levers"),
     ],
