@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from ..model.pretrain_data import pretrain_messages
+from ..model.pretrain_data import block_majority, pretrain_messages
 
 QUESTION = "Is the red car visible?"
 YES, NO = "yes, in the front view.", "no."
@@ -109,14 +109,7 @@ def binding_views(rng: np.random.Generator, size: int, square: tuple[int, int], 
 def token_labels(mask: np.ndarray, block: int, min_pixels: int = 4) -> np.ndarray:
     """Per visual token (block x block pixels, row-major as the merger emits them): the label
     covering most of its pixels, if at least `min_pixels`; else 0."""
-    h, w = mask.shape[0] // block, mask.shape[1] // block
-    cells = mask[:h * block, :w * block].reshape(h, block, w, block).transpose(0, 2, 1, 3).reshape(h * w, -1)
-    out = np.zeros(h * w, np.int64)
-    for t, c in enumerate(cells):
-        counts = np.bincount(c[c > 0])
-        if len(counts) and counts.max() >= min_pixels:
-            out[t] = int(counts.argmax())
-    return out
+    return block_majority(mask, block, min_pixels)
 
 
 def _example(processor, rng, size, colour, square, train: bool, task: str = "colour", scene: "dict | None" = None,

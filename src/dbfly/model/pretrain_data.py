@@ -39,7 +39,7 @@ from ..sim.layout import make_world
 from ..sim.world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, sample_object_position
 
 __all__ = ["PRETRAIN_SEED_BASE", "QUESTION_KINDS", "SYSTEM_PROMPT", "VQASample", "ViewFacts", "world_seed",
-           "vocabulary", "object_facts", "answer", "question", "make_world_samples", "render_token_labels", "corpus_texts", "pretrain_messages"]
+           "vocabulary", "object_facts", "answer", "question", "make_world_samples", "block_majority", "render_token_labels", "corpus_texts", "pretrain_messages"]
 
 # World seeds of the pretraining data start here. Benchmark scenes use seed * 1000 + < 1000
 # (sim.benchmark.scene_specs): disjoint for every benchmark seed below 2 million.
@@ -313,24 +313,29 @@ def make_world_samples(seed: int, index: int, heldout: bool, categories: list[st
     return views, samples, {"blocked_poses": blocked, "objects": len(ids)}, (labels if token_block else None)
 
 
+def block_majority(idx: np.ndarray, block: int, min_pixels: int) -> np.ndarray:
+    """Per block x block square of `idx` (row-major, as Qwen3-VL's merger emits its tokens): the
+    non-zero value covering most of its pixels if at least `min_pixels`, else 0."""
+    h, w = idx.shape[0] // block, idx.shape[1] // block
+    cells = idx[:h * block, :w * block].reshape(h, block, w, block).transpose(0, 2, 1, 3).reshape(h * w, -1)
+    out = np.zeros(h * w, np.int64)
+    for t, c in enumerate(cells):
+        counts = np.bincount(c)
+        counts[0] = 0
+        if counts.max() >= min_pixels:
+            out[t] = int(counts.argmax())
+    return out
+
+
 def render_token_labels(object_id: np.ndarray, block: int, named: dict, min_pixels: int = MIN_PIXELS) -> np.ndarray:
-    """(tokens, 2) int8: per visual token (a block x block square of the view, row-major as
-    Qwen3-VL's merger emits them), the (category, colour) of the named object covering most of
-    its pixels, each as 1 + its index in OBJECT_CATEGORIES / COLOURS; (0, 0) where no named
-    object covers `min_pixels` (the ground, buildings, sky). The dense targets of
-    model.pretrain.dense_weight: where each named thing is, as a VLM's encoder arrives knowing."""
-    h, w = object_id.shape[0] // block, object_id.shape[1] // block
+    """(tokens, 2) int8: per visual token (a block x block square of the view), the (category,
+    colour) of the named object covering most of its pixels, each as 1 + its index in
+    OBJECT_CATEGORIES / COLOURS; (0, 0) where no named object covers `min_pixels` (the ground,
+    buildings, sky). The dense targets of model.pretrain.dense_weight: where each named thing
+    is, as a VLM's encoder arrives knowing."""
     oids = np.array(sorted(named), dtype=object_id.dtype)
     table = np.array([(0, 0)] + [named[o] for o in oids], np.int8)
     pos = np.searchsorted(oids, object_id)
     hit = (pos < len(oids)) & (oids[np.minimum(pos, len(oids) - 1)] == object_id) if len(oids) else \
         np.zeros(object_id.shape, bool)
-    idx = np.where(hit, pos + 1, 0)[:h * block, :w * block]
-    cells = idx.reshape(h, block, w, block).transpose(0, 2, 1, 3).reshape(h * w, -1)
-    out = np.zeros((h * w, 2), np.int8)
-    for t, c in enumerate(cells):
-        counts = np.bincount(c, minlength=len(table))
-        counts[0] = 0
-        if counts.max() >= min_pixels:
-            out[t] = table[int(counts.argmax())]
-    return out
+    return table[block_majority(np.where(hit, pos + 1, 0), block, min_pixels)]
