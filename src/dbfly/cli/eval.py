@@ -6,6 +6,7 @@
     dbfly-eval policy=expert data.root=DIR eval.num_shards=4 eval.shard_index=2 hydra.run.dir=RUN
     dbfly-eval metrics hydra.run.dir=RUN                    # merge shards / recompute metrics
     dbfly-eval compare +a=RUN_A +b=RUN_B                    # paired SR/SPL difference on the same episodes
+    dbfly-eval behaviour +runs=[RUN,...]                    # prior copied, direction right where the prior is wrong
 """
 from __future__ import annotations
 
@@ -45,6 +46,8 @@ def task(cfg: DictConfig):
     out = run_dir()
     if cfg.command == "compare":
         return compare(cfg, out)
+    if cfg.command == "behaviour":
+        return behaviour(cfg, out)
     if cfg.command == "metrics":
         metrics = metrics_from_run(out, cfg.eval.protocol, int(cfg.eval.n_boot), int(cfg.seed))
         write_metrics(out, metrics)
@@ -88,7 +91,33 @@ def compare(cfg: DictConfig, out):
     return res
 
 
-COMMANDS = ("evaluate", "metrics", "compare")
+def behaviour(cfg: DictConfig, out):
+    """Per run and split, from the records: the prior copied into target_direction, the direction right
+    where the prior is wrong, and stops near the target (dbfly.evaluation.behaviour)."""
+    from ..evaluation.behaviour import behaviour as behaviour_of
+    from ..evaluation.compare import as_run_list
+    from ..evaluation.metrics import load_records
+
+    if not cfg.get("runs"):
+        sys.exit("dbfly-eval behaviour: give +runs=[<run dir>, ...]")
+    near = float(cfg.get("near_m", 10.0))
+    res = {}
+    for run in as_run_list(cfg.runs):
+        try:
+            recs = load_records(run)
+        except (FileNotFoundError, ValueError) as e:
+            sys.exit(f"dbfly-eval behaviour: {e}")
+        res[run] = {split: behaviour_of(rs, near_m=near) for split, rs in sorted(recs.items())}
+        for split, b in res[run].items():
+            print(f"{run} {split:9s} decisions {b['decisions']:4d}  prior copied {b['prior_copied']:.0%}  "
+                  f"right where the prior is wrong {b['right_where_prior_wrong']:.0%} (of {b['prior_wrong_decisions']})  "
+                  f"stops within {near:g} m {b['stops_near']} of {b['stops']}"
+                  + (f"  without a direction {b['without_direction']}" if b["without_direction"] else ""))
+    write_json(out / "behaviour.json", res)
+    return res
+
+
+COMMANDS = ("evaluate", "metrics", "compare", "behaviour")
 
 
 def main() -> None:

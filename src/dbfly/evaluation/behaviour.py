@@ -1,0 +1,61 @@
+"""What a policy did with its views, from its episode records (``dbfly-eval behaviour``).
+
+The success rate says whether it arrived; these say why not, for a VLM policy that answers a
+``target_direction``:
+
+- **prior copied**: the share of decisions whose target direction is the prompt's prior. A model
+  that ignores its views copies it (the prior is right in most training states);
+- **right where the prior is wrong**: among the decisions at states where the true direction
+  (PROTOCOL section 2's rule on r = R^T (p_target - p), as the labels) differs from the prior, the
+  share that answer the true one: reading the direction from the views, not the prompt;
+- **stops near**: stops that end within `near_m` of the target, against all stops.
+
+Decisions without a target direction (variants without the field) are counted and left out.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from typing import Iterable
+
+import numpy as np
+
+from ..deliberation.decision_chain import target_direction
+from ..deliberation.presets import PAPER
+from ..geometry import world_to_body
+from ..vocab import DIRECTIONS
+
+__all__ = ["true_directions", "behaviour"]
+
+
+def true_directions(record: dict, steps: Iterable[int], thresholds=PAPER) -> list[str]:
+    """The target direction the label rule gives at each step t of an episode record."""
+    steps = list(steps)
+    if not steps:
+        return []
+    target = np.asarray(record["target"], float)
+    rel = np.stack([np.asarray(world_to_body(target, np.asarray(record["positions"][t], float),
+                                             np.asarray(record["orientations"][t], float))) for t in steps])
+    return [DIRECTIONS[int(d)] for d in target_direction(rel, thresholds)]
+
+
+def behaviour(records: Iterable[dict], near_m: float = 10.0, thresholds=PAPER) -> dict:
+    """Counts and shares over the records' decisions (see the module docstring)."""
+    n = copied = prior_wrong = right = no_field = 0
+    ends, stops, near = Counter(), 0, 0
+    for r in records:
+        ends[r["end_reason"]] += 1
+        if r["end_reason"] == "stop":
+            stops += 1
+            near += bool(r["final_distance"] <= near_m)
+        decs = [d for d in r.get("decisions", []) if d.get("target_direction")]
+        no_field += len(r.get("decisions", [])) - len(decs)
+        for d, true in zip(decs, true_directions(r, [int(d["t"]) for d in decs], thresholds)):
+            n += 1
+            copied += d["target_direction"] == r["prior"]
+            if true != r["prior"]:
+                prior_wrong += 1
+                right += d["target_direction"] == true
+    share = lambda a, b: a / b if b else float("nan")  # noqa: E731
+    return {"decisions": n, "prior_copied": share(copied, n), "prior_wrong_decisions": prior_wrong,
+            "right_where_prior_wrong": share(right, prior_wrong), "without_direction": no_field,
+            "stops": stops, "stops_near": near, "near_m": float(near_m), "end_reasons": dict(ends)}

@@ -1,0 +1,59 @@
+"""dbfly-eval behaviour: what a policy did with its views, from its records (hand-built episodes)."""
+import json
+import math
+import subprocess
+import sys
+
+from dbfly.evaluation.behaviour import behaviour, true_directions
+
+LEVEL = [0.0, 0.0, 0.0, 1.0]  # xyzw, yaw 0: body = NED
+
+
+def _records():
+    # A: prior front. t0: the target 30 m ahead, 5 m below -> front; t1: the vehicle moved 30 m left
+    #    (west), so the target is 45 deg to the right -> front_right (PAPER: |phi| > 15 deg).
+    a = {"id": "a", "split": "test", "prior": "front", "end_reason": "stop", "final_distance": 5.0,
+         "target": [30.0, 0.0, 5.0], "positions": [[0, 0, 0], [0, -30, 0]], "orientations": [LEVEL, LEVEL],
+         "decisions": [{"t": 0, "target_direction": "front"}, {"t": 1, "target_direction": "front"}]}
+    # B: prior front; t0: the target 20 m below, 1 m ahead -> down (elevation 87 deg >= 45); answered down.
+    #    t1: a decision without a target direction (a variant without the field).
+    b = {"id": "b", "split": "test", "prior": "front", "end_reason": "collision", "final_distance": 30.0,
+         "target": [1.0, 0.0, 20.0], "positions": [[0, 0, 0], [0, 0, 0]], "orientations": [LEVEL, LEVEL],
+         "decisions": [{"t": 0, "target_direction": "down"}, {"t": 1, "target_direction": None}]}
+    return [a, b]
+
+
+def test_true_directions_by_hand():
+    a, b = _records()
+    assert true_directions(a, [0, 1]) == ["front", "front_right"]
+    assert true_directions(b, [0]) == ["down"]
+    c = {**a, "target": [30.0, -30.0, 5.0]}  # 45 deg to the left from the origin
+    assert true_directions(c, [0]) == ["front_left"]
+
+
+def test_behaviour_counts_by_hand():
+    got = behaviour(_records())
+    # decisions with a direction: a0 (copied, prior right), a1 (copied, prior wrong, wrong), b0 (prior wrong, right)
+    assert got["decisions"] == 3 and got["without_direction"] == 1
+    assert math.isclose(got["prior_copied"], 2 / 3) and got["prior_wrong_decisions"] == 2
+    assert got["right_where_prior_wrong"] == 0.5
+    assert (got["stops"], got["stops_near"]) == (1, 1) and got["end_reasons"] == {"stop": 1, "collision": 1}
+    assert behaviour(_records(), near_m=4.0)["stops_near"] == 0  # the stop ended 5 m away
+    empty = behaviour([])
+    assert empty["decisions"] == 0 and math.isnan(empty["prior_copied"])
+
+
+def test_cli_behaviour_reads_the_run_records(tmp_path):
+    run = tmp_path / "run"
+    (run / "records").mkdir(parents=True)
+    (run / "records" / "test.jsonl").write_text("".join(json.dumps(r) + "\n" for r in _records()))
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "behaviour", f"+runs=[{run}]", f"hydra.run.dir={out}"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    saved = json.loads((out / "behaviour.json").read_text())[str(run)]["test"]
+    assert saved["decisions"] == 3 and saved["right_where_prior_wrong"] == 0.5
+    assert "prior copied 67%" in r.stdout and "without a direction 1" in r.stdout
+    bad = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "behaviour", f"+runs=[{tmp_path / 'none'}]",
+                          f"hydra.run.dir={out}"], capture_output=True, text=True)
+    assert bad.returncode != 0 and "no records" in (bad.stderr + bad.stdout)
