@@ -343,3 +343,28 @@ def test_dense_grounding_trains_its_heads_and_leaves_a_plain_base(tmp_path):
     assert h0 != pretrain_hash("t", pretrain_settings(**TINY_PRE, dense_weight=0.5))
     with pytest.raises(ValueError, match="dense_weight"):
         pretrain_settings(dense_weight=-1)
+
+
+def test_dense_grounding_refuses_labels_that_do_not_match_the_tokens(tmp_path):
+    """The heads read the vision tower's merged tokens through a hook: a label count other than
+    the token count (views of another size, a wrong block) is an error, never a silent broadcast."""
+    import torch
+
+    from dbfly.model.dense_grounding import DenseGrounding
+    from dbfly.model.loading import load_model_and_processor
+    from dbfly.model.tiny import build_tiny_model
+
+    model, processor = load_model_and_processor(build_tiny_model(tmp_path / "m", seed=0, image_size=64))
+    heads = DenseGrounding(model, 1.0)
+    try:
+        views = [np.zeros((64, 64, 3), np.uint8)] * 2
+        inputs = processor.image_processor(images=views, return_tensors="pt")
+        with torch.no_grad():
+            model.model.get_image_features(inputs["pixel_values"], inputs["image_grid_thw"])
+        n = 2 * (64 // 32) ** 2  # 2 views x (64 / (16 * 2))^2 merged tokens
+        assert heads._merged[-1].shape[0] == n
+        with pytest.raises(ValueError, match=f"{n} visual tokens, {n + 1} token labels"):
+            heads.loss(torch.zeros((n + 1, 2), dtype=torch.long))
+    finally:
+        heads.remove()
+    assert not model.model.visual._forward_hooks  # removed

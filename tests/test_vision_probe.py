@@ -125,13 +125,13 @@ def test_binding_mask_labels_exactly_the_painted_squares():
 
 
 def test_token_labels_take_the_majority_square_per_block():
-    from dbfly.bench.vision_probe import token_labels
+    from dbfly.model.pretrain_data import block_majority
 
     m = np.zeros((8, 8), np.int64)
     m[0:2, 5:8] = 3  # block (0, 1): 6 px of label 3
     m[4:5, 0:3] = 2  # block (1, 0): 3 px, under the 4 px floor
     m[4:5, 4:8], m[5:6, 4:7], m[6:8, 4:7] = 1, 2, 2  # block (1, 1): 4 px of 1, 9 of 2
-    assert token_labels(m, 4).tolist() == [0, 3, 0, 2]  # row-major blocks
+    assert block_majority(m, 4, 4).tolist() == [0, 3, 0, 2]  # row-major blocks
 
 
 def test_dense_weight_is_checked_and_reported():

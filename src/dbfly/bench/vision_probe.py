@@ -29,6 +29,7 @@ BINDING_COLOURS = {"red": (200, 30, 30), "green": (30, 170, 40), "blue": (30, 50
 TASKS = ("colour", "binding")
 PALETTES = ("probe", "world")  # binding's colours: the 4 above, or the simulator's 11 (sim.world.COLOURS)
 BACKGROUNDS = ("noise", "render")  # grey ground with pixel noise, or views of object-free simulator worlds
+MIN_SQUARE_PIXELS = 4  # dense grounding: a token is labelled with a square covering at least this many of its pixels
 
 
 def palette(name: str) -> dict:
@@ -104,12 +105,6 @@ def binding_views(rng: np.random.Generator, size: int, square: tuple[int, int], 
         if mask is not None:
             mask[i:i + s, j:j + s] = 1 + [tuple(c) for c in pal.values()].index(tuple(colour))
     return [v, v]
-
-
-def token_labels(mask: np.ndarray, block: int, min_pixels: int = 4) -> np.ndarray:
-    """Per visual token (block x block pixels, row-major as the merger emits them): the label
-    covering most of its pixels, if at least `min_pixels`; else 0."""
-    return block_majority(mask, block, min_pixels)
 
 
 def _example(processor, rng, size, colour, square, train: bool, task: str = "colour", scene: "dict | None" = None,
@@ -203,7 +198,8 @@ def probe_trial(patch_init: str, seed: int, steps: int = 400, eval_every: int = 
         loss = answer_loss(model, col([_example(processor, rng, image_size, colour, sq, True, task, train_scene, m)[0]
                                        for m in masks]))
         if dense_weight > 0:
-            labels = torch.from_numpy(np.concatenate([np.tile(token_labels(m, block), 2) for m in masks]))  # both views
+            per_view = [block_majority(m, block, MIN_SQUARE_PIXELS) for m in masks]
+            labels = torch.from_numpy(np.concatenate([np.tile(t, 2) for t in per_view]))  # both views are the same
             loss = loss + dense_weight * torch.nn.functional.cross_entropy(head(merged[-1]), labels)
             merged.clear()
         opt.zero_grad(set_to_none=True)

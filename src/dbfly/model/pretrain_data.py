@@ -39,7 +39,8 @@ from ..sim.layout import make_world
 from ..sim.world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, sample_object_position
 
 __all__ = ["PRETRAIN_SEED_BASE", "QUESTION_KINDS", "SYSTEM_PROMPT", "VQASample", "ViewFacts", "world_seed",
-           "vocabulary", "object_facts", "answer", "question", "make_world_samples", "block_majority", "render_token_labels", "corpus_texts", "pretrain_messages"]
+           "vocabulary", "object_facts", "answer", "question", "make_world_samples", "block_majority",
+           "render_token_labels", "corpus_texts", "pretrain_messages"]
 
 # World seeds of the pretraining data start here. Benchmark scenes use seed * 1000 + < 1000
 # (sim.benchmark.scene_specs): disjoint for every benchmark seed below 2 million.
