@@ -2,7 +2,8 @@
 # The embedded learner's levers side by side over seeds (issue 12): the full variant fine-tuned
 # from the random-init tiny model, from the pretrained base (the default), from the pretrained
 # base with one DAgger round, at lr 1e-3, and from bases pretrained with dense grounding
-# (linear patch embedding, or the conv patch stem). One lever alone:
+# (linear patch embedding, or the conv patch stem), and that base fine-tuned with grounding terms
+# beside eq. 13 (train.grounding). One lever alone:
 # 'hydra.sweeper.rows=["job=full_conv_dense"]'. Jobs run one at a time (basic launcher, both
 # cores), so each job's time is its own. Run:
 #   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
@@ -15,6 +16,6 @@ hydra:
   mode: MULTIRUN
   sweeper:
     rows: [job=full_random_init, variant=full, job=full_dagger, job=full_lr1e-3, job=full_dense_base, job=full_conv_dense,
-            job=full_conv_dense_lr1e-3]
+            job=full_conv_dense_lr1e-3, job=full_conv_dense_grounded]
     params:
       seed: 42,1,2

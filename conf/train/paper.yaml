@@ -12,6 +12,9 @@ max_val_samples: 64
 num_workers: 0
 prefetch_workers: 0  # >0: load every training view into memory up front with that many processes (CPU-sized runs)
 activation_checkpointing: false
+grounding:  # auxiliary grounding terms beside eq. 13 (not the paper's recipe; dbfly.model.finetune_grounding); 0: off
+  dense_weight: 0.0  # each visual token's (category, colour) of the named object on it, on the train scenes' views
+  target_weight: 0.0  # at the prompt's last position, which visual token shows the instruction's target (or none)
 decision_weight: 1.0  # weight of the answer's decision tokens (before the waypoints) in the loss; 1 = eq. 13's plain mean
 max_length: null
 resume: null  # a Lightning checkpoint (adapter + optimizer state) to resume from

@@ -65,6 +65,13 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
     model, processor = load(cfg)
     model = apply_finetuning(model, cfg.model.finetune, OmegaConf.to_container(cfg.model.lora))
     t = cfg.train
+    from ..model.finetune_grounding import check_grounding
+
+    grounding = check_grounding(OmegaConf.to_container(t.grounding) if t.get("grounding") is not None else None)
+    vc = model.config.vision_config  # a merged visual token covers (patch x merge)^2 pixels of a view
+    block = int(vc.patch_size) * int(vc.spatial_merge_size) if any(grounding.values()) else 0
+    if block and view_size(cfg) is None:
+        raise SystemExit("dbfly-train: train.grounding needs model.image_size (its token labels are per view pixel)")
     dm = DBFlyDataModule(cfg.data.root, variant, processor, processor.tokenizer.pad_token_id, view_size(cfg),
                          preset=cfg.deliberation.preset, overrides=OmegaConf.to_container(cfg.deliberation.overrides),
                          seed=int(cfg.seed), batch_size=int(t.batch_size), val_fraction=float(t.val_fraction),
@@ -72,10 +79,11 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          num_workers=int(t.num_workers), skip_invalid=bool(cfg.data.skip_invalid),
                          meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals),
                          prefetch_workers=int(t.prefetch_workers), max_target_match_m=cfg.data.max_target_match_m,
-                         sampling_seed=sampling_seed(cfg))
+                         sampling_seed=sampling_seed(cfg), grounding_block=block)
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing),
-                         decision_weight=float(t.decision_weight))
+                         decision_weight=float(t.decision_weight), grounding=grounding,
+                         visual_tokens=2 * (view_size(cfg) // block) ** 2 if block else 0)  # front + down
     ckpt = ModelCheckpoint(dirpath=out / "checkpoints", save_last=True, save_top_k=0)
     loggers = [CSVLogger(out, name="logs")] + ([logger] if logger is not None else [])
     callbacks = [ckpt] + [c for c in (optuna_pruning_callback(),) if c is not None]
@@ -116,6 +124,7 @@ def train_step(cfg: DictConfig, out: Path, summary: dict, logger=None):
         from .train_dagger import run_dagger
 
         s["dagger"] = run_dagger(cfg, out, policy, module, dm, dagger, logger)
+    module.drop_grounding()  # the auxiliary heads are training-only: the exported model is plain
     s["weights"] = str(export_weights(module, processor, out, cfg.model.finetune))
     summary.update(s, trained=True)
     return policy

@@ -34,6 +34,16 @@ def _prefetch_job(key):
     return key, _views(_PREFETCH["episodes"], _PREFETCH["image_size"], key)
 
 
+def _grounding(episodes, size: int, block: int, key: tuple[int, int]):
+    from .finetune_grounding import frame_grounding
+
+    return frame_grounding(episodes[key[0]], key[1], size, block)
+
+
+def _grounding_job(key):
+    return key, _grounding(_PREFETCH["episodes"], _PREFETCH["image_size"], _PREFETCH["block"], key)
+
+
 class SampleDataset(Dataset):
     """Encodes (messages, front/down images, answer) on access.
 
@@ -41,16 +51,24 @@ class SampleDataset(Dataset):
     masks, labels, image grids) is cached too: it never changes across epochs, so a later
     epoch only recomputes `pixel_values` from the cached views (the processor's image step,
     tested equal to a fresh encoding). :meth:`prefetch` loads every view up front in
-    parallel processes, so training does not wait on the renderer."""
+    parallel processes, so training does not wait on the renderer.
+
+    `grounding_block` > 0 (train.grounding): each example also carries its views' grounding
+    labels (:func:`dbfly.model.finetune_grounding.frame_grounding`, merged tokens of that many
+    pixels), cached and prefetched like the views."""
 
     def __init__(self, samples: Sequence[Sample], episodes: Sequence, processor, variant: Variant,
                  image_size: "int | None", max_length: int | None = None, cache_images: bool = True,
-                 cache_text: bool = True):
+                 cache_text: bool = True, grounding_block: int = 0):
         self.samples, self.episodes, self.processor = list(samples), episodes, processor
         self.variant, self.max_length = variant, max_length
         self.image_size = None if image_size is None else int(image_size)  # None: views unresized
         self._cache: dict = {} if cache_images else None
         self._text: dict = {} if cache_text else None
+        self.grounding_block = int(grounding_block)
+        if self.grounding_block and self.image_size is None:
+            raise ValueError("train.grounding needs a fixed view size (model.image_size) for its token labels")
+        self._ground: dict = {}
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -73,9 +91,16 @@ class SampleDataset(Dataset):
         if not same_episodes or list(samples[:n]) != self.samples:
             raise ValueError("an extended dataset must start with this dataset's samples and episodes")
         ds = SampleDataset(samples, episodes, self.processor, self.variant, self.image_size, self.max_length,
-                           cache_images=self._cache is not None, cache_text=self._text is not None)
-        ds._cache, ds._text = self._cache, self._text
+                           cache_images=self._cache is not None, cache_text=self._text is not None,
+                           grounding_block=self.grounding_block)
+        ds._cache, ds._text, ds._ground = self._cache, self._text, self._ground
         return ds
+
+    def grounding(self, s: Sample):
+        key = (s.episode_index, s.t)
+        if key not in self._ground:
+            self._ground[key] = _grounding(self.episodes, self.image_size, self.grounding_block, key)
+        return self._ground[key]
 
     def prefetch(self, workers: int = 1) -> dict:
         """Load every sample's views into the cache (`workers` forked processes; one process
@@ -86,23 +111,37 @@ class SampleDataset(Dataset):
         if self._cache is None:
             return {"views": 0, "seconds": 0.0, "workers": 0, "workers_asked": int(workers)}
         t0 = time.perf_counter()
-        keys = sorted({(s.episode_index, s.t) for s in self.samples} - set(self._cache))
-        parallel = workers > 1 and len(keys) > 1 and sys.platform == "linux"
-        if parallel:
-            import multiprocessing as mp
+        wanted = {(s.episode_index, s.t) for s in self.samples}
+        jobs = [(_prefetch_job, self._cache, sorted(wanted - set(self._cache)))]
+        if self.grounding_block:
+            jobs.append((_grounding_job, self._ground, sorted(wanted - set(self._ground))))
+        parallel = workers > 1 and len(wanted) > 1 and sys.platform == "linux"
+        for job, cache, keys in jobs:
+            if parallel and len(keys) > 1:
+                import multiprocessing as mp
 
-            _PREFETCH.update(episodes=self.episodes, image_size=self.image_size)
-            try:
-                with mp.get_context("fork").Pool(int(workers)) as pool:
-                    for key, ims in pool.imap_unordered(_prefetch_job, keys, chunksize=32):
-                        self._cache[key] = ims
-            finally:
-                _PREFETCH.clear()
-        else:
-            for key in keys:
-                self._cache[key] = _views(self.episodes, self.image_size, key)
-        return {"views": len(keys), "seconds": round(time.perf_counter() - t0, 2), "workers": int(workers) if parallel else 1,
-                "workers_asked": int(workers)}
+                _PREFETCH.update(episodes=self.episodes, image_size=self.image_size, block=self.grounding_block)
+                try:
+                    with mp.get_context("fork").Pool(int(workers)) as pool:
+                        for key, value in pool.imap_unordered(job, keys, chunksize=32):
+                            cache[key] = value
+                finally:
+                    _PREFETCH.clear()
+            else:
+                for key in keys:
+                    cache[key] = self._load(job, key)
+        out = {"views": len(jobs[0][2]), "seconds": round(time.perf_counter() - t0, 2),
+               "workers": int(workers) if parallel else 1, "workers_asked": int(workers)}
+        if self.grounding_block:
+            from .finetune_grounding import target_in_view
+
+            out["grounding"] = {"labelled": len(jobs[1][2]), **target_in_view(self._ground[k][1] for k in sorted(wanted))}
+        return out
+
+    def _load(self, job, key):
+        if job is _prefetch_job:
+            return _views(self.episodes, self.image_size, key)
+        return _grounding(self.episodes, self.image_size, self.grounding_block, key)
 
     def __getitem__(self, i: int) -> dict:
         from .encoding import encode_example, image_inputs
@@ -111,11 +150,16 @@ class SampleDataset(Dataset):
         if self._text is not None and i in self._text:
             ex = dict(self._text[i])
             ex.update(image_inputs(self.processor, self.images(s), expect_grid=ex["image_grid_thw"]))
-            return ex
-        ex = encode_example(self.processor, sample_messages(s, self.variant, s.answer), self.images(s), train=True,
-                            max_length=self.max_length)
-        if self._text is not None:
-            self._text[i] = {k: v for k, v in ex.items() if k != "pixel_values"}
+        else:
+            ex = encode_example(self.processor, sample_messages(s, self.variant, s.answer), self.images(s), train=True,
+                                max_length=self.max_length)
+            if self._text is not None:
+                self._text[i] = {k: v for k, v in ex.items() if k != "pixel_values"}
+        if self.grounding_block:
+            import torch
+
+            labels, dist = self.grounding(s)
+            ex["token_labels"], ex["target_dist"] = torch.from_numpy(labels), torch.from_numpy(dist)
         return ex
 
 
@@ -142,8 +186,10 @@ class DBFlyDataModule(L.LightningDataModule):
                  val_fraction: float = 0.05, max_train_samples: int | None = None, max_val_samples: int | None = 64,
                  num_workers: int = 0, skip_invalid: bool = False, meta_dir=None, max_length: int | None = None,
                  decimals: int = 4, prefetch_workers: int = 0,
-                 max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M, sampling_seed: int | None = None):
+                 max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M, sampling_seed: int | None = None,
+                 grounding_block: int = 0):
         super().__init__()
+        self.grounding_block = int(grounding_block)  # > 0: examples carry grounding labels (train.grounding)
         # seed: the training's (shuffle order); sampling_seed: the data's (rebalancing, validation slice,
         # caps), the same across training seeds (data.sampling_seed); None: the training seed
         self.kw = dict(data_root=data_root, preset=preset, overrides=overrides or {}, seed=seed,
@@ -175,9 +221,9 @@ class DBFlyDataModule(L.LightningDataModule):
             val = sorted(rng.choice(val, size=int(self.max_val_samples), replace=False).tolist())
         self.sample_set = ss
         self.train_set = SampleDataset([ss.samples[i] for i in train], eps, self.processor, self.variant,
-                                       self.image_size, self.max_length)
+                                       self.image_size, self.max_length, grounding_block=self.grounding_block)
         self.val_set = SampleDataset([ss.samples[i] for i in val], eps, self.processor, self.variant,
-                                     self.image_size, self.max_length)
+                                     self.image_size, self.max_length, grounding_block=self.grounding_block)
         self.val_episode_ids = sorted({ss.samples[i].episode_id for i in plan.val})
         self.report = dict(ss.report(), train_samples=len(train), val_samples=len(val), capped=capped,
                            val_episodes=self.val_episode_ids, load_report=eps.report.as_dict())
@@ -186,10 +232,12 @@ class DBFlyDataModule(L.LightningDataModule):
                                        "val": self.val_set.prefetch(self.prefetch_workers)}
 
     def _loader(self, ds, shuffle: bool):
+        from .dense_grounding import DenseCollator
         from .encoding import Collator
 
+        collate = Collator(self.pad_token_id, padding_side="right")
         return DataLoader(ds, batch_size=self.batch_size, shuffle=shuffle, num_workers=self.num_workers,
-                          collate_fn=Collator(self.pad_token_id, padding_side="right"),
+                          collate_fn=DenseCollator(collate) if self.grounding_block else collate,
                           generator=__import__("torch").Generator().manual_seed(self.kw["seed"]) if shuffle else None,
                           persistent_workers=self.num_workers > 0,
                           # fork: the dataset holds the processor and the episodes, cheap to inherit

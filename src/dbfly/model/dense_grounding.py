@@ -22,9 +22,12 @@ class DenseCollator:
     def __call__(self, examples):
         examples = [dict(ex) for ex in examples]
         labels = [ex.pop("token_labels") for ex in examples] if "token_labels" in examples[0] else None
+        dists = [ex.pop("target_dist") for ex in examples] if "target_dist" in examples[0] else None
         batch = self.collate(examples)
         if labels is not None:
             batch["token_labels"] = torch.cat(labels)
+        if dists is not None:  # fine-tuning's target labels (dbfly.model.finetune_grounding), one row per example
+            batch["target_dist"] = torch.stack(dists)
         return batch
 
 
@@ -32,7 +35,7 @@ class DenseGrounding(torch.nn.Module):
     """The dense grounding heads on the vision tower's merged tokens (a forward hook keeps them):
     cross-entropy of each token's category and colour, averaged. Dropped after pretraining."""
 
-    def __init__(self, model, weight: float):
+    def __init__(self, model, weight: float, visual=None):
         from .pretrain_data import COLOURS, OBJECT_CATEGORIES
 
         super().__init__()
@@ -40,7 +43,9 @@ class DenseGrounding(torch.nn.Module):
         self.category = torch.nn.Linear(hidden, 1 + len(OBJECT_CATEGORIES))
         self.colour = torch.nn.Linear(hidden, 1 + len(COLOURS))
         self.weight, self._merged = float(weight), []
-        self._hook = model.model.visual.register_forward_hook(lambda mod, inp, out: self._merged.append(out.pooler_output))
+        # only the latest forward's tokens are kept (a forward without a loss, e.g. validation, must not pile up)
+        visual = model.model.visual if visual is None else visual
+        self._hook = visual.register_forward_hook(lambda mod, inp, out: self._merged.__setitem__(slice(None), [out.pooler_output]))
 
     def loss(self, labels: torch.Tensor) -> torch.Tensor:
         tokens, self._merged = self._merged[-1], []

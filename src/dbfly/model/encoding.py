@@ -25,7 +25,7 @@ IGNORE_INDEX = -100
 # padding value per padded key (pad_token_id for input_ids is the collator's)
 PAD_VALUES = {"attention_mask": 0, "labels": IGNORE_INDEX, "mm_token_type_ids": 0, "decision_mask": 0}
 _SEQ_KEYS = ("input_ids", "attention_mask", "mm_token_type_ids", "labels", "decision_mask")
-_LOSS_KEYS = ("labels", "decision_mask")  # training targets, never model inputs
+_LOSS_KEYS = ("labels", "decision_mask", "token_labels", "target_dist")  # training targets, never model inputs
 WAYPOINTS_KEY = '"waypoints_body"'  # the answer's decision part is everything before this key
 _CAT_KEYS = ("pixel_values", "image_grid_thw", "pixel_values_videos", "video_grid_thw")
 

@@ -86,7 +86,8 @@ def warmup_cosine(step: int, total: int, warmup: int) -> float:
 class DBFlyModule(L.LightningModule):
     def __init__(self, model, processor, variant: Variant, lr: float = 1e-4, weight_decay: float = 0.0,
                  warmup_ratio: float = 0.1, betas: tuple[float, float] = (0.9, 0.999),
-                 activation_checkpointing: bool = False, decision_weight: float = 1.0):
+                 activation_checkpointing: bool = False, decision_weight: float = 1.0,
+                 grounding: dict | None = None, visual_tokens: int = 0):
         super().__init__()
         if not decision_weight > 0:
             raise ValueError(f"decision_weight must be > 0 (1 = the paper's plain loss), got {decision_weight}")
@@ -96,6 +97,20 @@ class DBFlyModule(L.LightningModule):
         if activation_checkpointing:
             self.model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
         self.save_hyperparameters(ignore=["model", "processor", "variant"])
+        # auxiliary grounding terms beside eq. 13 (train.grounding; off unless a weight is > 0)
+        g = dict(grounding or {})
+        self.grounding = None
+        if g.get("dense_weight", 0) > 0 or g.get("target_weight", 0) > 0:
+            from .finetune_grounding import FinetuneGrounding
+
+            self.grounding = FinetuneGrounding(model, g.get("dense_weight", 0.0), g.get("target_weight", 0.0),
+                                               visual_tokens)
+
+    def drop_grounding(self) -> None:
+        """Remove the grounding heads and hooks (after training: the exported model is plain)."""
+        if self.grounding is not None:
+            self.grounding.remove()
+            self.grounding = None
 
     # ------------------------------------------------------------------ training
     def on_fit_start(self) -> None:
@@ -110,6 +125,10 @@ class DBFlyModule(L.LightningModule):
     def training_step(self, batch, batch_idx):
         parts: dict = {}
         loss = answer_loss(self.model, batch, self.decision_weight, parts)
+        if self.grounding is not None:
+            aux, aux_parts = self.grounding.loss(batch)
+            loss = loss + aux
+            parts.update({k: v.detach() for k, v in aux_parts.items()})
         if not torch.isfinite(loss):
             raise NonFiniteLossError(f"loss is {loss.item()} at global step {self.global_step} (batch {batch_idx}); "
                                      "training stopped")
@@ -154,6 +173,8 @@ class DBFlyModule(L.LightningModule):
     # ---------------------------------------------------------------- optimizer
     def configure_optimizers(self):
         params = [p for p in self.model.parameters() if p.requires_grad]
+        if self.grounding is not None:
+            params += list(self.grounding.parameters())
         if not params:
             raise ValueError("no trainable parameters (check finetune / LoRA targets)")
         opt = torch.optim.AdamW(params, lr=self.lr, weight_decay=self.weight_decay, betas=tuple(self.betas))
