@@ -182,7 +182,8 @@ def test_dbfly_train_with_grounding_logs_both_terms_and_exports_a_plain_model(ti
     header = (run / "logs" / "version_0" / "metrics.csv").read_text().splitlines()[0].split(",")
     assert {"train/loss_grounding_dense", "train/loss_grounding_target", "train/loss_decision"} <= set(header)
     prefetch = json.loads((run / "train_summary.json").read_text())["data"]["prefetch"]["train"]
-    assert prefetch["grounding"]["samples"] == 8 and 0 <= prefetch["grounding"]["target_in_view"] <= 8
+    g = prefetch["grounding"]  # per distinct state (episode, frame), as the views
+    assert g["states"] == g["labelled"] == prefetch["views"] and 0 <= g["target_in_view"] <= g["states"]
     base_dir = next((tmp_path / "cache").glob("tiny-qwen3vl-*"))
     assert load_file(run / "model" / "model.safetensors").keys() == load_file(base_dir / "model.safetensors").keys()
     bad = subprocess.run([*base, "train.grounding.target_weight=-1", f"hydra.run.dir={tmp_path / 'bad'}"],

@@ -63,7 +63,8 @@ def test_every_job_composes(job):
 
 def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
     assert set(JOBS) == {"random", "fixed", "expert", "zero_shot", "full_random_init", "full_dagger", "full_lr1e-3",
-                         "full_dense_base", "full_conv_dense", "full_conv_dense_lr1e-3", "full_conv_dense_grounded"}
+                         "full_dense_base", "full_conv_dense", "full_conv_dense_lr1e-3", "full_conv_dense_grounded",
+                         "full_grounded"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf

@@ -148,7 +148,7 @@ class FinetuneGrounding(torch.nn.Module):
 
 
 def target_in_view(dists) -> dict:
-    """How many of a set of target labels see the target at all (for the run's report)."""
+    """How many of a set of states' target labels see the target at all (for the run's report)."""
     dists = np.asarray(list(dists))
-    return {"samples": int(len(dists)), "target_in_view": int((dists[:, -1] < 1).sum()) if len(dists) else 0}
+    return {"states": int(len(dists)), "target_in_view": int((dists[:, -1] < 1).sum()) if len(dists) else 0}
 

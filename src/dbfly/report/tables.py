@@ -66,6 +66,7 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full_conv_dense", "Conv patch stem + dense grounding base", "levers"),
         ("full_conv_dense_lr1e-3", "Conv patch stem + dense grounding base, lr 1e-3", "levers"),
         ("full_conv_dense_grounded", "Conv + dense base, lr 1e-3, grounding terms in fine-tuning", "levers"),
+        ("full_grounded", "Pretrained base, lr 1e-3, grounding terms in fine-tuning", "levers"),
     ],
 }
 STUDY_TITLES = {
