@@ -64,7 +64,7 @@ def test_every_job_composes(job):
 def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
     assert set(JOBS) == {"random", "fixed", "expert", "zero_shot", "full_random_init", "full_dagger", "full_lr1e-3",
                          "full_dense_base", "full_conv_dense", "full_conv_dense_lr1e-3", "full_conv_dense_grounded",
-                         "full_grounded"}
+                         "full_grounded", "full_conv_dense_target", "full_conv_dense_dense"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -136,6 +136,10 @@ def test_learner_levers_and_embedded_ablation_studies():
     grounded = compose_train(["job=full_conv_dense_grounded"])  # its lever is the fine-tuning's grounding terms
     assert dict(grounded.train.grounding) == {"dense_weight": 1.0, "target_weight": 1.0} and grounded.train.lr == 1e-3
     assert grounded.model == compose_train(["job=full_conv_dense_lr1e-3"]).model  # the same base
+    for job, terms in (("full_conv_dense_target", (0.0, 1.0)), ("full_conv_dense_dense", (1.0, 0.0))):  # its halves
+        half = compose_train([f"job={job}"])
+        assert (half.train.grounding.dense_weight, half.train.grounding.target_weight) == terms
+        assert half.model == grounded.model and half.train.lr == grounded.train.lr
     assert dict(compose_train([]).train.grounding) == {"dense_weight": 0.0, "target_weight": 0.0}  # off by default
     cfg = compose_train(["experiment=embedded_ablation"])
     jobs = set(study_rows(cfg))

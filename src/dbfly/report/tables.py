@@ -67,6 +67,8 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full_conv_dense_lr1e-3", "Conv patch stem + dense grounding base, lr 1e-3", "levers"),
         ("full_conv_dense_grounded", "Conv + dense base, lr 1e-3, grounding terms in fine-tuning", "levers"),
         ("full_grounded", "Pretrained base, lr 1e-3, grounding terms in fine-tuning", "levers"),
+        ("full_conv_dense_target", "Conv + dense base, lr 1e-3, target term only", "levers"),
+        ("full_conv_dense_dense", "Conv + dense base, lr 1e-3, dense term only", "levers"),
     ],
 }
 STUDY_TITLES = {
