@@ -7,6 +7,7 @@ defaults:
   - model: tiny
   - tracking: mlflow
   - _self_
+  - recipe: null  # recipe=grounded: the embedded learner's best measured recipe for every row (conf/recipe)
   - job: null  # a baseline or a lever of the full variant (conf/job); a variant row is variant=NAME
   - experiment: null  # a named study from experiments/ (conf/experiment links there)
 

@@ -136,6 +136,13 @@ def test_learner_levers_and_embedded_ablation_studies():
     grounded = compose_train(["job=full_conv_dense_grounded"])  # its lever is the fine-tuning's grounding terms
     assert dict(grounded.train.grounding) == {"dense_weight": 1.0, "target_weight": 1.0} and grounded.train.lr == 1e-3
     assert grounded.model == compose_train(["job=full_conv_dense_lr1e-3"]).model  # the same base
+    # recipe=grounded is that row's recipe as one switch for every variant and baseline of a study
+    for overrides in (["variant=full", "recipe=grounded"], ["experiment=embedded_ablation", "recipe=grounded"]):
+        rec = compose_train(overrides)
+        assert rec.model == grounded.model and rec.train.lr == grounded.train.lr
+        assert rec.train.grounding == grounded.train.grounding
+    assert compose_train(["variant=wo_corr", "recipe=grounded"]).variant.name == "wo_corr"
+    assert "recipe_name" not in compose_train([])
     for job, terms in (("full_conv_dense_target", (0.0, 1.0)), ("full_conv_dense_dense", (1.0, 0.0))):  # its halves
         half = compose_train([f"job={job}"])
         assert (half.train.grounding.dense_weight, half.train.grounding.target_weight) == terms
@@ -212,3 +219,12 @@ def test_demo_smoke_sweep_tracks_and_reports(tiny_bench, tmp_path):
 
     arts = [a.path for a in MlflowClient(tracking_uri(None, logs)).list_artifacts(parent, "report")]
     assert any("table3_ablation" in a for a in arts)
+
+
+def test_the_grounded_recipe_is_refused_for_a_real_model():
+    """recipe=grounded changes the tiny model's patch stem and pretraining: a real checkpoint has neither."""
+    from dbfly.cli.train import check_train_config
+
+    cfg = compose_train(["model=qwen3vl_8b", "recipe=grounded"])
+    with pytest.raises(SystemExit, match="recipe=grounded is the tiny model's embedded recipe.*model=qwen3vl_8b"):
+        check_train_config(cfg)
