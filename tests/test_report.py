@@ -73,7 +73,10 @@ def test_learner_levers_study_has_no_paper_cells():
     t = study_table("learner_levers", aggregate(jobs), load_paper_results())
     assert list(t.index) == ["Random-init tiny model", "Pretrained tiny base (default)", "Pretrained base + 1 DAgger round",
                              "Pretrained base, fine-tuned at lr 1e-3", "Base pretrained with dense grounding",
-                             "Conv patch stem + dense grounding base", "Conv patch stem + dense grounding base, lr 1e-3"]
+                             "Conv patch stem + dense grounding base", "Conv patch stem + dense grounding base, lr 1e-3",
+                             "Conv + dense base, lr 1e-3, grounding terms in fine-tuning",
+                             "Pretrained base, lr 1e-3, grounding terms in fine-tuning",
+                             "Conv + dense base, lr 1e-3, target term only", "Conv + dense base, lr 1e-3, dense term only"]
     assert t.loc["Random-init tiny model", ("test", "SR", "ours")] == 4.0
     assert t.loc["Pretrained tiny base (default)", ("test", "SR", "ours")] == pytest.approx(50.0)
     assert t.loc[:, (slice(None), slice(None), "paper")].isna().all().all()
