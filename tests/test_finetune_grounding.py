@@ -189,3 +189,25 @@ def test_dbfly_train_with_grounding_logs_both_terms_and_exports_a_plain_model(ti
     bad = subprocess.run([*base, "train.grounding.target_weight=-1", f"hydra.run.dir={tmp_path / 'bad'}"],
                          capture_output=True, text=True)
     assert bad.returncode != 0 and "train.grounding.target_weight must be a number >= 0" in bad.stdout + bad.stderr
+
+
+def test_grounding_finds_its_modules_inside_a_lora_model(model_and_batch, tmp_path):
+    """With model.finetune=lora the vision tower and the final norm sit deeper (PEFT wraps the model):
+    the heads must still hook them, and the target term must move the LoRA weights."""
+    from dbfly.model.loading import load_model_and_processor
+    from dbfly.model.module import answer_loss, apply_finetuning
+    from dbfly.model.tiny import ensure_tiny_model
+
+    _, batch = model_and_batch
+    model, _ = load_model_and_processor(ensure_tiny_model(tmp_path, seed=0, image_size=64))
+    model = apply_finetuning(model, "lora", {"r": 4, "alpha": 8, "dropout": 0.0})
+    g = FinetuneGrounding(model, 1.0, 1.0, tokens=8)
+    try:
+        answer_loss(model, batch)
+        total, parts = g.loss(batch)
+        assert set(parts) == {"grounding_dense", "grounding_target"} and torch.isfinite(total)
+        total.backward()
+        lora = [p for n, p in model.named_parameters() if "lora_" in n and "language_model" in n]
+        assert lora and any(p.grad is not None and p.grad.abs().sum() > 0 for p in lora)
+    finally:
+        g.remove()

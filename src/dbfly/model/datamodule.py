@@ -96,8 +96,8 @@ class SampleDataset(Dataset):
         ds._cache, ds._text, ds._ground = self._cache, self._text, self._ground
         return ds
 
-    def grounding(self, s: Sample):
-        key = (s.episode_index, s.t)
+    def grounding_of(self, key: tuple[int, int]):
+        """(token labels, target distribution) of state `key` (episode index, t), cached."""
         if key not in self._ground:
             self._ground[key] = _grounding(self.episodes, self.image_size, self.grounding_block, key)
         return self._ground[key]
@@ -112,11 +112,13 @@ class SampleDataset(Dataset):
             return {"views": 0, "seconds": 0.0, "workers": 0, "workers_asked": int(workers)}
         t0 = time.perf_counter()
         wanted = {(s.episode_index, s.t) for s in self.samples}
-        jobs = [(_prefetch_job, self._cache, sorted(wanted - set(self._cache)))]
+        # (pool job, the same in this process, its cache, the keys it lacks): the views, then the grounding labels
+        jobs = [(_prefetch_job, lambda k: _views(self.episodes, self.image_size, k), self._cache,
+                 sorted(wanted - set(self._cache)))]
         if self.grounding_block:
-            jobs.append((_grounding_job, self._ground, sorted(wanted - set(self._ground))))
+            jobs.append((_grounding_job, self.grounding_of, self._ground, sorted(wanted - set(self._ground))))
         parallel = workers > 1 and len(wanted) > 1 and sys.platform == "linux"
-        for job, cache, keys in jobs:
+        for job, serial, cache, keys in jobs:
             if parallel and len(keys) > 1:
                 import multiprocessing as mp
 
@@ -129,19 +131,14 @@ class SampleDataset(Dataset):
                     _PREFETCH.clear()
             else:
                 for key in keys:
-                    cache[key] = self._load(job, key)
-        out = {"views": len(jobs[0][2]), "seconds": round(time.perf_counter() - t0, 2),
+                    cache[key] = serial(key)
+        out = {"views": len(jobs[0][3]), "seconds": round(time.perf_counter() - t0, 2),
                "workers": int(workers) if parallel else 1, "workers_asked": int(workers)}
         if self.grounding_block:
             from .finetune_grounding import target_in_view
 
-            out["grounding"] = {"labelled": len(jobs[1][2]), **target_in_view(self._ground[k][1] for k in sorted(wanted))}
+            out["grounding"] = {"labelled": len(jobs[1][3]), **target_in_view(self._ground[k][1] for k in sorted(wanted))}
         return out
-
-    def _load(self, job, key):
-        if job is _prefetch_job:
-            return _views(self.episodes, self.image_size, key)
-        return _grounding(self.episodes, self.image_size, self.grounding_block, key)
 
     def __getitem__(self, i: int) -> dict:
         from .encoding import encode_example, image_inputs
@@ -158,7 +155,7 @@ class SampleDataset(Dataset):
         if self.grounding_block:
             import torch
 
-            labels, dist = self.grounding(s)
+            labels, dist = self.grounding_of((s.episode_index, s.t))
             ex["token_labels"], ex["target_dist"] = torch.from_numpy(labels), torch.from_numpy(dist)
         return ex
 

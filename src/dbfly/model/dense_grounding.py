@@ -14,7 +14,8 @@ __all__ = ["DenseCollator", "DenseGrounding"]
 
 
 class DenseCollator:
-    """The Collator, with the examples' token labels concatenated in example order (the order of their tokens)."""
+    """The Collator, with the examples' token labels concatenated in example order (the order of their
+    tokens) and, in fine-tuning, their target distributions stacked one row per example."""
 
     def __init__(self, collate):
         self.collate = collate

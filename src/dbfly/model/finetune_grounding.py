@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from .dense_grounding import DenseGrounding
-from .pretrain_data import COLOURS, MIN_PIXELS, OBJECT_CATEGORIES, render_token_labels
+from ..sim.world import KIND_OBJECT
+from .pretrain_data import MIN_PIXELS, object_label, render_token_labels
 
 __all__ = ["FinetuneGrounding", "block_pixels", "check_grounding", "frame_grounding", "scene_named",
            "target_distribution", "target_in_view"]
@@ -61,18 +62,16 @@ def target_distribution(pixels: np.ndarray, min_pixels: int = MIN_PIXELS) -> np.
 
 
 def scene_named(world) -> dict:
-    """{object id: (1 + category index, 1 + colour index)} of the world's named objects
-    (the pretraining's label space; a category or colour outside it is a ValueError naming it)."""
-    cats, cols = list(OBJECT_CATEGORIES), list(COLOURS)
+    """{object id: (1 + category index, 1 + colour index)} of the world's named objects, the
+    pretraining's label space (:func:`dbfly.model.pretrain_data.object_label`)."""
     named = {}
     for oid, kind, cat, col in zip(world.box_id.tolist(), world.box_kind.tolist(), world.box_category,
                                    world.box_colour_name):
-        if kind != 1 or oid in named:  # KIND_OBJECT; an object's parts share its id
-            continue
-        if cat not in cats or col not in cols:
-            raise ValueError(f"object {oid} is a {col!r} {cat!r}, outside the grounding labels "
-                             f"(categories {cats}, colours {cols})")
-        named[int(oid)] = (cats.index(cat) + 1, cols.index(col) + 1)
+        if kind == KIND_OBJECT and oid not in named:  # an object's parts share its id
+            try:
+                named[int(oid)] = object_label(cat, col)
+            except ValueError as e:
+                raise ValueError(f"object {oid}: {e}") from None
     return named
 
 

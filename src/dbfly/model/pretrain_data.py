@@ -39,7 +39,7 @@ from ..sim.layout import make_world
 from ..sim.world import COLOURS, OBJECT_CATEGORIES, STYLES, World, add_object, sample_object_position
 
 __all__ = ["PRETRAIN_SEED_BASE", "QUESTION_KINDS", "SYSTEM_PROMPT", "VQASample", "ViewFacts", "world_seed",
-           "vocabulary", "object_facts", "answer", "question", "make_world_samples", "block_majority",
+           "vocabulary", "object_facts", "answer", "question", "make_world_samples", "object_label", "block_majority",
            "render_token_labels", "corpus_texts", "pretrain_messages"]
 
 # World seeds of the pretraining data start here. Benchmark scenes use seed * 1000 + < 1000
@@ -281,8 +281,7 @@ def make_world_samples(seed: int, index: int, heldout: bool, categories: list[st
     if stream:  # the same world and objects, an independent draw of poses and questions
         rng = np.random.default_rng([wseed, int(stream)])
     views, samples, blocked, labels = [], [], 0, []
-    named = {oid: (list(OBJECT_CATEGORIES).index(info[oid]["category"]) + 1, list(COLOURS).index(info[oid]["colour_name"]) + 1)
-             for oid in ids}
+    named = {oid: object_label(info[oid]["category"], info[oid]["colour_name"]) for oid in ids}
     for _ in range(poses):
         subject_id = ids[int(rng.integers(len(ids)))]
         pose = sample_pose(world, info[subject_id]["center"], rng, max_distance)
@@ -312,6 +311,15 @@ def make_world_samples(seed: int, index: int, heldout: bool, categories: list[st
             asked.add((kind, subject))
             samples.append(VQASample(key, kind, subject, question(kind, subject), answer(kind, facts.get(oid))))
     return views, samples, {"blocked_poses": blocked, "objects": len(ids)}, (labels if token_block else None)
+
+
+def object_label(category: str, colour: str) -> tuple[int, int]:
+    """(1 + category index, 1 + colour index) in OBJECT_CATEGORIES / COLOURS: a dense label (0 is "no named
+    object"); a category or colour outside them is a ValueError naming it."""
+    cats, cols = list(OBJECT_CATEGORIES), list(COLOURS)
+    if category not in cats or colour not in cols:
+        raise ValueError(f"a {colour!r} {category!r} is outside the grounding labels (categories {cats}, colours {cols})")
+    return cats.index(category) + 1, cols.index(colour) + 1
 
 
 def block_majority(idx: np.ndarray, block: int, min_pixels: int) -> np.ndarray:
