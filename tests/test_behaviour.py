@@ -4,7 +4,7 @@ import math
 import subprocess
 import sys
 
-from dbfly.evaluation.behaviour import behaviour, true_directions
+from dbfly.evaluation.behaviour import approach, behaviour, true_directions
 
 LEVEL = [0.0, 0.0, 0.0, 1.0]  # xyzw, yaw 0: body = NED
 
@@ -12,12 +12,12 @@ LEVEL = [0.0, 0.0, 0.0, 1.0]  # xyzw, yaw 0: body = NED
 def _records():
     # A: prior front. t0: the target 30 m ahead, 5 m below -> front; t1: the vehicle moved 30 m left
     #    (west), so the target is 45 deg to the right -> front_right (PAPER: |phi| > 15 deg).
-    a = {"id": "a", "split": "test", "prior": "front", "end_reason": "stop", "final_distance": 5.0,
+    a = {"id": "a", "split": "test", "prior": "front", "end_reason": "stop", "final_distance": 5.0, "success": True,
          "target": [30.0, 0.0, 5.0], "positions": [[0, 0, 0], [0, -30, 0]], "orientations": [LEVEL, LEVEL],
          "decisions": [{"t": 0, "target_direction": "front"}, {"t": 1, "target_direction": "front"}]}
     # B: prior front; t0: the target 20 m below, 1 m ahead -> down (elevation 87 deg >= 45); answered down.
     #    t1: a decision without a target direction (a variant without the field).
-    b = {"id": "b", "split": "test", "prior": "front", "end_reason": "collision", "final_distance": 30.0,
+    b = {"id": "b", "split": "test", "prior": "front", "end_reason": "collision", "final_distance": 30.0, "success": False,
          "target": [1.0, 0.0, 20.0], "positions": [[0, 0, 0], [0, 0, 0]], "orientations": [LEVEL, LEVEL],
          "decisions": [{"t": 0, "target_direction": "down"}, {"t": 1, "target_direction": None}]}
     return [a, b]
@@ -43,6 +43,22 @@ def test_behaviour_counts_by_hand():
     assert empty["decisions"] == 0 and math.isnan(empty["prior_copied"])
 
 
+def test_approach_by_hand():
+    a, b = _records()
+    assert approach(a) == ("success", 5.0)  # closest horizontally at t0 (30 m; t1 42 m), 5 m above the target
+    assert approach(b) == ("passed_above", 20.0)  # 1 m off horizontally, 20 m above: never within 10 m in 3D
+    # flew 30 m to 6 m short of a target 6 m below (8.5 m in 3D), then on past it: near, no stop
+    c = {**b, "target": [36.0, 0.0, 6.0], "positions": [[0, 0, 0], [30, 0, 0], [60, 0, 0]]}
+    assert approach(c) == ("near_missed", 6.0)
+    assert approach(c, near_m=8.0) == ("passed_above", 6.0)  # 6 m off horizontally, 8.5 m in 3D
+    d = {**b, "target": [0.0, 40.0, 2.0], "positions": [[0, 0, 0], [25, 0, 0]]}  # flew away: 40 m at best
+    assert approach(d) == ("never_near", 2.0)
+    got = behaviour([a, b, c, d])
+    assert got["approach"] == {"success": 1, "near_missed": 1, "passed_above": 1, "never_near": 1}
+    assert got["passed_above_median_height"] == 20.0
+    assert math.isnan(behaviour([a])["passed_above_median_height"])
+
+
 def test_cli_behaviour_reads_the_run_records(tmp_path):
     run = tmp_path / "run"
     (run / "records").mkdir(parents=True)
@@ -54,6 +70,8 @@ def test_cli_behaviour_reads_the_run_records(tmp_path):
     saved = json.loads((out / "behaviour.json").read_text())[str(run)]["test"]
     assert saved["decisions"] == 3 and saved["right_where_prior_wrong"] == 0.5
     assert "prior copied 67%" in r.stdout and "without a direction 1" in r.stdout
+    assert saved["approach"] == {"success": 1, "near_missed": 0, "passed_above": 1, "never_near": 0}
+    assert "passed above 1 (median 20.0 m high)" in r.stdout
     bad = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "behaviour", f"+runs=[{tmp_path / 'none'}]",
                           f"hydra.run.dir={out}"], capture_output=True, text=True)
     assert bad.returncode != 0 and "no records" in (bad.stderr + bad.stdout)

@@ -93,7 +93,8 @@ def compare(cfg: DictConfig, out):
 
 def behaviour(cfg: DictConfig, out):
     """Per run and split, from the records: the prior copied into target_direction, the direction right
-    where the prior is wrong, and stops near the target (dbfly.evaluation.behaviour)."""
+    where the prior is wrong, stops near the target, and how near the failed episodes came
+    (dbfly.evaluation.behaviour)."""
     from ..evaluation.behaviour import behaviour as behaviour_of
     from ..evaluation.compare import as_run_list
     from ..evaluation.metrics import load_records
@@ -113,6 +114,10 @@ def behaviour(cfg: DictConfig, out):
                   f"right where the prior is wrong {b['right_where_prior_wrong']:.0%} (of {b['prior_wrong_decisions']})  "
                   f"stops within {near:g} m {b['stops_near']} of {b['stops']}"
                   + (f"  without a direction {b['without_direction']}" if b["without_direction"] else ""))
+            a = b["approach"]
+            print(f"{'':{len(run)}} {'':9s} approach: success {a['success']}  near missed {a['near_missed']}  "
+                  f"passed above {a['passed_above']} (median {b['passed_above_median_height']:.1f} m high)  "
+                  f"never near {a['never_near']}")
     write_json(out / "behaviour.json", res)
     return res
 

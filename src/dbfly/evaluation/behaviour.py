@@ -8,7 +8,12 @@ The success rate says whether it arrived; these say why not, for a VLM policy th
 - **right where the prior is wrong**: among the decisions at states where the true direction
   (PROTOCOL section 2's rule on r = R^T (p_target - p), as the labels) differs from the prior, the
   share that answer the true one: reading the direction from the views, not the prompt;
-- **stops near**: stops that end within `near_m` of the target, against all stops.
+- **stops near**: stops that end within `near_m` of the target, against all stops;
+- **approach**: each failed episode by how near it came, from its logged poses: `near_missed` (a
+  pose within `near_m` in 3D, so OSR counts it, but no stop there), `passed_above` (a pose within
+  `near_m` horizontally, never in 3D: it came over the target too high), `never_near` (no pose
+  within `near_m` horizontally: the direction or the reach failed), with the median height above
+  the target at the horizontally closest pose of the `passed_above` episodes.
 
 Decisions without a target direction (variants without the field) are counted and left out.
 """
@@ -24,7 +29,8 @@ from ..deliberation.presets import PAPER
 from ..geometry import world_to_body
 from ..vocab import DIRECTIONS
 
-__all__ = ["true_directions", "behaviour"]
+__all__ = ["true_directions", "approach", "behaviour"]
+APPROACH = ("success", "near_missed", "passed_above", "never_near")
 
 
 def true_directions(record: dict, steps: Iterable[int], thresholds=PAPER) -> list[str]:
@@ -38,12 +44,34 @@ def true_directions(record: dict, steps: Iterable[int], thresholds=PAPER) -> lis
     return [DIRECTIONS[int(d)] for d in target_direction(rel, thresholds)]
 
 
+def approach(record: dict, near_m: float = 10.0) -> tuple[str, float]:
+    """How near an episode came (APPROACH), and its height above the target (m, -z in NED) at
+    the logged pose horizontally closest to it."""
+    d = np.asarray(record["positions"], float) - np.asarray(record["target"], float)
+    horizontal, height = np.linalg.norm(d[:, :2], axis=1), -d[:, 2]
+    closest = int(np.argmin(horizontal))
+    if record["success"]:
+        kind = "success"
+    elif np.linalg.norm(d, axis=1).min() <= near_m:
+        kind = "near_missed"
+    elif horizontal[closest] <= near_m:
+        kind = "passed_above"
+    else:
+        kind = "never_near"
+    return kind, float(height[closest])
+
+
 def behaviour(records: Iterable[dict], near_m: float = 10.0, thresholds=PAPER) -> dict:
     """Counts and shares over the records' decisions (see the module docstring)."""
     n = copied = prior_wrong = right = no_field = 0
     ends, stops, near = Counter(), 0, 0
+    kinds, above = Counter({k: 0 for k in APPROACH}), []
     for r in records:
         ends[r["end_reason"]] += 1
+        kind, height = approach(r, near_m)
+        kinds[kind] += 1
+        if kind == "passed_above":
+            above.append(height)
         if r["end_reason"] == "stop":
             stops += 1
             near += bool(r["final_distance"] <= near_m)
@@ -58,4 +86,5 @@ def behaviour(records: Iterable[dict], near_m: float = 10.0, thresholds=PAPER) -
     share = lambda a, b: a / b if b else float("nan")  # noqa: E731
     return {"decisions": n, "prior_copied": share(copied, n), "prior_wrong_decisions": prior_wrong,
             "right_where_prior_wrong": share(right, prior_wrong), "without_direction": no_field,
-            "stops": stops, "stops_near": near, "near_m": float(near_m), "end_reasons": dict(ends)}
+            "stops": stops, "stops_near": near, "near_m": float(near_m), "end_reasons": dict(ends),
+            "approach": dict(kinds), "passed_above_median_height": float(np.median(above)) if above else float("nan")}
