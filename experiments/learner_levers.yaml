@@ -17,6 +17,7 @@ hydra:
   sweeper:
     rows: [job=full_random_init, variant=full, job=full_dagger, job=full_lr1e-3, job=full_dense_base, job=full_conv_dense,
             job=full_conv_dense_lr1e-3, job=full_conv_dense_grounded,
-            job=full_grounded, job=full_conv_dense_target, job=full_conv_dense_dense]
+            job=full_grounded, job=full_conv_dense_target, job=full_conv_dense_dense,
+            job=full_conv_dense_grounded_dagger]
     params:
       seed: 42,1,2
