@@ -18,6 +18,6 @@ hydra:
     rows: [job=full_random_init, variant=full, job=full_dagger, job=full_lr1e-3, job=full_dense_base, job=full_conv_dense,
             job=full_conv_dense_lr1e-3, job=full_conv_dense_grounded,
             job=full_grounded, job=full_conv_dense_target, job=full_conv_dense_dense,
-            job=full_conv_dense_grounded_dagger]
+            job=full_conv_dense_grounded_dagger, job=full_conv_dense_grounded_dagger2]
     params:
       seed: 42,1,2

@@ -58,13 +58,15 @@ def test_every_job_composes(job):
     assert cfg.train.enabled == (job != "zero_shot")
     # the learner's levers differ from the full job in their lever only
     assert cfg.model.pretrain.enabled == (job != "full_random_init")
-    assert cfg.train.dagger_rounds == (1 if job == "full_dagger" else 0)
+    rounds = {"full_dagger": 1, "full_conv_dense_grounded_dagger": 1, "full_conv_dense_grounded_dagger2": 2}
+    assert cfg.train.dagger_rounds == rounds.get(job, 0)
 
 
 def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
     assert set(JOBS) == {"random", "fixed", "expert", "zero_shot", "full_random_init", "full_dagger", "full_lr1e-3",
                          "full_dense_base", "full_conv_dense", "full_conv_dense_lr1e-3", "full_conv_dense_grounded",
-                         "full_grounded", "full_conv_dense_target", "full_conv_dense_dense"}
+                         "full_grounded", "full_conv_dense_target", "full_conv_dense_dense",
+                         "full_conv_dense_grounded_dagger", "full_conv_dense_grounded_dagger2"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -148,6 +150,12 @@ def test_learner_levers_and_embedded_ablation_studies():
         assert (half.train.grounding.dense_weight, half.train.grounding.target_weight) == terms
         assert half.model == grounded.model and half.train.lr == grounded.train.lr
     assert dict(compose_train([]).train.grounding) == {"dense_weight": 0.0, "target_weight": 0.0}  # off by default
+    # the DAgger rows: the grounded row with expert passes traded for rounds, three passes in all
+    for job, rounds in (("full_conv_dense_grounded_dagger", 1), ("full_conv_dense_grounded_dagger2", 2)):
+        dag = compose_train([f"job={job}"])
+        assert dag.model == grounded.model and dag.train.grounding == grounded.train.grounding
+        assert dag.train.max_epochs + rounds * dag.train.dagger_epochs == grounded.train.max_epochs == 3
+        assert dag.train.dagger_states_per_episode is None and dag.train.dagger_episodes == 128
     cfg = compose_train(["experiment=embedded_ablation"])
     jobs = set(study_rows(cfg))
     variants = {"full", "wo_vgsd", "wo_smdc", "wo_corr", "wo_stop", "wo_s", "wo_cv", "wo_cvs"}

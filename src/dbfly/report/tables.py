@@ -69,6 +69,8 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full_grounded", "Pretrained base, lr 1e-3, grounding terms in fine-tuning", "levers"),
         ("full_conv_dense_target", "Conv + dense base, lr 1e-3, target term only", "levers"),
         ("full_conv_dense_dense", "Conv + dense base, lr 1e-3, dense term only", "levers"),
+        ("full_conv_dense_grounded_dagger", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round", "levers"),
+        ("full_conv_dense_grounded_dagger2", "Conv + dense base, lr 1e-3, grounding terms, 2 DAgger rounds", "levers"),
     ],
 }
 STUDY_TITLES = {
