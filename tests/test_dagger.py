@@ -185,6 +185,29 @@ def test_views_render_at_the_visited_pose_and_the_aggregate_indexes(train_eps):
     assert all(episodes[x.episode_index].extras.get("dagger_state") == x.t for x in samples[1:])
 
 
+def test_grounding_labels_of_a_relabelled_state_are_counted_at_the_visited_pose(train_eps):
+    """train.grounding with DAgger: the target's pixel shares of a relabelled state come from a render
+    at the pose the learner visited (counted here per 32 px square), not from the expert's frame t."""
+    from dbfly.model.finetune_grounding import MIN_PIXELS, frame_grounding
+    from dbfly.sim.render import render_views
+
+    ep = episode(train_eps)
+    R0 = Rotation.from_quat(ep.orientations[0]).as_matrix()
+    pos = np.stack([ep.positions[0], ep.positions[0] + R0 @ np.array([8.0, 3.0, 2.0])])  # off the expert's path
+    rs = relabel_round({ep.id: ep}, [record(ep, pos, ep.orientations[:1].repeat(2, 0))], FULL, seed=0,
+                       states_per_episode=None)
+    s = next(x for x in rs.samples if x.t == 1)
+    _, dist = frame_grounding(rs.episodes[s.episode_index], s.t, 64, 32)
+    world, meta = load_scene(ep.extras["scene_path"])
+    views = render_views(world, (pos[1], ep.orientations[0]), size=64)
+    counts = np.array([(v.object_id[r:r + 32, c:c + 32] == meta["target_object_id"]).sum() for v in views
+                       for r in (0, 32) for c in (0, 32)], float)
+    assert counts.sum() >= MIN_PIXELS  # the target in view there, so the shares say where
+    assert dist[-1] == 0 and np.allclose(dist[:-1], counts / counts.sum())
+    _, expert_dist = frame_grounding(ep, 1, 64, 32)
+    assert not np.allclose(dist, expert_dist)  # 8 m ahead and 2 m lower than the expert's frame 1
+
+
 def test_settings_are_validated_with_the_key_named():
     d = dagger_settings({})
     assert (d.rounds, d.episodes, d.states_per_episode, d.epochs, d.max_samples) == (0, 64, 8, 1, None)
