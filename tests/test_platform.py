@@ -144,6 +144,14 @@ def test_learner_levers_and_embedded_ablation_studies():
         assert rec.model == grounded.model and rec.train.lr == grounded.train.lr
         assert rec.train.grounding == grounded.train.grounding
     assert compose_train(["variant=wo_corr", "recipe=grounded"]).variant.name == "wo_corr"
+    # recipe=grounded_dagger is job=full_conv_dense_grounded_dagger's recipe, likewise
+    dag = compose_train(["job=full_conv_dense_grounded_dagger"])
+    for overrides in (["variant=wo_smdc", "recipe=grounded_dagger"], ["experiment=embedded_ablation", "recipe=grounded_dagger"]):
+        rec = compose_train(overrides)
+        assert rec.model == dag.model and rec.recipe_name == "grounded_dagger"
+        keys = ("lr", "grounding", "max_epochs", "dagger_rounds", "dagger_episodes", "dagger_states_per_episode",
+                "dagger_epochs")
+        assert all(rec.train[k] == dag.train[k] for k in keys), [k for k in keys if rec.train[k] != dag.train[k]]
     assert "recipe_name" not in compose_train([])
     for job, terms in (("full_conv_dense_target", (0.0, 1.0)), ("full_conv_dense_dense", (1.0, 0.0))):  # its halves
         half = compose_train([f"job={job}"])
@@ -233,6 +241,7 @@ def test_the_grounded_recipe_is_refused_for_a_real_model():
     """recipe=grounded changes the tiny model's patch stem and pretraining: a real checkpoint has neither."""
     from dbfly.cli.train import check_train_config
 
-    cfg = compose_train(["model=qwen3vl_8b", "recipe=grounded"])
-    with pytest.raises(SystemExit, match="recipe=grounded is the tiny model's embedded recipe.*model=qwen3vl_8b"):
-        check_train_config(cfg)
+    for recipe in ("grounded", "grounded_dagger"):
+        cfg = compose_train(["model=qwen3vl_8b", f"recipe={recipe}"])
+        with pytest.raises(SystemExit, match=f"recipe={recipe} is the tiny model's embedded recipe.*model=qwen3vl_8b"):
+            check_train_config(cfg)
