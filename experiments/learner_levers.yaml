@@ -3,12 +3,13 @@
 # from the random-init tiny model, from the pretrained base (the default), from the pretrained
 # base with one DAgger round, at lr 1e-3, and from bases pretrained with dense grounding
 # (linear patch embedding, or the conv patch stem), and that base fine-tuned with grounding terms
-# beside eq. 13 (train.grounding). One lever alone:
+# beside eq. 13 (train.grounding), with one or two DAgger rounds on top. One lever alone:
 # 'hydra.sweeper.rows=["job=full_conv_dense"]'. Jobs run one at a time (basic launcher, both
 # cores), so each job's time is its own. Run:
 #   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
 #   dbfly-report report.sweep_dir=<sweep dir> report.studies=[learner_levers]
 #   dbfly-eval compare +a=<sweep>/<full run> +b=<sweep>/<full_random_init run>   (paired, per seed)
+# A variant under a lever's recipe: 'hydra.sweeper.rows=["variant=wo_smdc"]' recipe=grounded_dagger
 defaults:
   - override /hydra/sweeper: dbfly_rows
 study: learner_levers
