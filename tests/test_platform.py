@@ -245,3 +245,4 @@ def test_the_grounded_recipe_is_refused_for_a_real_model():
         cfg = compose_train(["model=qwen3vl_8b", f"recipe={recipe}"])
         with pytest.raises(SystemExit, match=f"recipe={recipe} is the tiny model's embedded recipe.*model=qwen3vl_8b"):
             check_train_config(cfg)
+        check_train_config(compose_train([f"recipe={recipe}"]))  # the tiny model it is for passes

@@ -7,6 +7,7 @@
 # +6.9 pp overall SR pooled against the default, p 0.0002 (reports/benchmarks/issue12_learner.md). Departs
 # from the paper twice (the stem, the auxiliary terms), so it is not the default.
 recipe_name: grounded
+recipe_model: tiny  # dbfly-train refuses it for another model: it changes the tiny model's stem and pretraining
 model:
   size:
     patch_stem: conv

@@ -170,9 +170,6 @@ def check_ddp_launch(cfg: DictConfig) -> None:
                          "or use trainer.strategy=ddp_spawn locally")
 
 
-TINY_RECIPES = ("grounded", "grounded_dagger")  # conf/recipe: they change the tiny model's stem and pretraining
-
-
 def check_train_config(cfg: DictConfig) -> None:
     """What would fail after training is refused before it: the launch, the held-out slice, eval.*."""
     from ..evaluation.from_config import build_settings
@@ -181,9 +178,9 @@ def check_train_config(cfg: DictConfig) -> None:
     if cfg.train.get("val_closed_loop") and not float(cfg.train.val_fraction) > 0:
         raise SystemExit("dbfly-train: train.val_closed_loop flies the held-out validation episodes; "
                          "train.val_fraction=0 holds none out (train=paper trains on all): set train.val_fraction > 0")
-    recipe = cfg.get("recipe_name")
-    if recipe in TINY_RECIPES and cfg.model.name != "tiny":
-        raise SystemExit(f"dbfly-train: recipe={recipe} is the tiny model's embedded recipe (conv patch stem, dense "
+    recipe, model = cfg.get("recipe_name"), cfg.get("recipe_model")  # a recipe names the model it is for
+    if model and cfg.model.name != model:
+        raise SystemExit(f"dbfly-train: recipe={recipe} is the {model} model's embedded recipe (conv patch stem, dense "
                          f"pretraining); model={cfg.model.name} has neither: leave the recipe out")
     build_settings(cfg)  # an invalid eval.* setting is refused by key
 
