@@ -232,3 +232,18 @@ def test_sr_spl_axis_stays_readable():
     sr = fig.axes[0]
     assert sr.get_ylim() == (0.0, 100.0) and not any("values are 0" in t.get_text() for t in sr.texts)
     assert "50" in [t.get_text() for t in sr.texts] and "10" in [t.get_text() for t in sr.texts]
+
+
+def test_recipe_line_names_the_rows_training():
+    from dbfly.report.render import recipe_note
+
+    table = study_table("table3_ablation", aggregate(_jobs()), load_paper_results())
+    same = {"full": "grounded_dagger", "random": "default"}  # random is not a Table 3 row: not named
+    md = to_markdown(table, "table3_ablation", same).splitlines()
+    assert md[2] == "Recipe of every row: grounded_dagger." and md[4].startswith("| Method")
+    assert "Recipe" not in to_markdown(table, "table3_ablation")  # none given: no line
+    tex = to_latex(table, "table3_ablation", same)
+    assert r"Recipe of every row: grounded\_dagger." in next(ln for ln in tex.splitlines() if ln.startswith(r"\caption"))
+    both = {"wo_vgsd": "default", "full": "grounded_dagger"}
+    assert recipe_note(both, table.attrs["keys"]) == "Recipes by row: wo_vgsd (default), full (grounded_dagger)."
+    assert recipe_note(both, []) == "" and recipe_note(None, table.attrs["keys"]) == ""

@@ -44,10 +44,10 @@ def _split(sr, ne, n=10, ci=None):
             "OSR_ci": [sr, sr + 20], "SPL_ci": [0.0, sr], "end_reasons": {"stop": n}}
 
 
-def _job(sweep: Path, i: int, key: str, seed: int, metrics: dict, recordings: bool = True) -> Path:
+def _job(sweep: Path, i: int, key: str, seed: int, metrics: dict, recordings: bool = True, recipe=None) -> Path:
     d = sweep / f"{i}_{key}_seed{seed}"
     (d / "records").mkdir(parents=True)
-    (d / "config.json").write_text(json.dumps({"job_name": key, "seed": seed}))
+    (d / "config.json").write_text(json.dumps({"job_name": key, "seed": seed} | ({"recipe_name": recipe} if recipe else {})))
     (d / "metrics.json").write_text(json.dumps(metrics))
     pos = [[0, 0, -20], [5, 2, -20], [9, 5, -21]]
     recs = [{"id": f"test-{k:05d}", "success": k == 0, "end_reason": "stop", "final_distance": 4.0 + k, "positions": pos,
@@ -67,8 +67,8 @@ def _job(sweep: Path, i: int, key: str, seed: int, metrics: dict, recordings: bo
 def report(tmp_path_factory):
     root = tmp_path_factory.mktemp("rep")
     sweep = root / "sweep"
-    _job(sweep, 0, "full", 0, {"test": _split(40.0, 10.0), "unobject": _split(30.0, 20.0)})
-    _job(sweep, 1, "full", 1, {"test": _split(60.0, 14.0), "unobject": _split(50.0, 22.0)})
+    _job(sweep, 0, "full", 0, {"test": _split(40.0, 10.0), "unobject": _split(30.0, 20.0)}, recipe="grounded_dagger")
+    _job(sweep, 1, "full", 1, {"test": _split(60.0, 14.0), "unobject": _split(50.0, 22.0)}, recipe="grounded_dagger")
     _job(sweep, 2, "random", 0, {"test": _split(0.0, 50.0, n=8, ci=[0.0, 0.0])}, recordings=False)
     (sweep / "mlflow_parent_run_id").write_text(PARENT + "\n")
     env = dict(os.environ, DBFLY_ROOT=str(root), OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
@@ -83,6 +83,26 @@ def test_index_html_is_self_contained(report):
     page = (report / "out" / "table2_comparison" / "index.html").read_text()
     assert "<script" not in page and "http://" not in page and "https://" not in page
     assert page.count('src="data:image/png;base64,') == 2  # SR/SPL bars and the study's trajectories
+    # each row's training recipe from its runs' config.json (none recorded: the model's default)
+    line = "Recipes by row: random (default), full (grounded_dagger)."
+    assert f'<p class="recipe">{line}</p>' in page
+    assert line in (report / "out" / "table2_comparison" / "table2_comparison.md").read_text()
+    assert json.loads((report / "out" / "sweep" / "report.json").read_text())["recipes"] == {
+        "full": "grounded_dagger", "random": "default"}
+
+
+def test_a_row_mixing_recipes_is_refused(tmp_path):
+    sweep = tmp_path / "sweep"  # seed 0 of full under the default recipe, seed 1 under recipe=grounded_dagger
+    _job(sweep, 0, "full", 0, {"test": _split(40.0, 10.0)}, recordings=False)
+    _job(sweep, 1, "full", 1, {"test": _split(60.0, 14.0)}, recordings=False, recipe="grounded_dagger")
+    _job(sweep, 2, "random", 0, {"test": _split(0.0, 50.0)}, recordings=False, recipe="grounded_dagger")
+    env = dict(os.environ, DBFLY_ROOT=str(tmp_path), OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.report", f"report.sweep_dir={sweep}", f"report.out_dir={tmp_path / 'out'}",
+                        f"hydra.run.dir={tmp_path / 'run'}", "tracking=none"], capture_output=True, text=True, cwd=tmp_path, env=env)
+    assert r.returncode != 0 and not (tmp_path / "out").exists()
+    err = r.stderr
+    assert "full: recipe default (1 runs" in err and "recipe grounded_dagger (1 runs" in err and "0_full_seed0" in err
+    assert "random" not in err.split("would average different trainings:")[1].split(". Give")[0]  # one recipe: fine
 
 
 def test_index_html_in_a_headless_browser(report):

@@ -60,7 +60,7 @@ def task(cfg: DictConfig):
     from ..report.html import write_index
     from ..report.plots import plot_label_distribution, plot_sr_spl, plot_trajectories
     from ..report.render import to_markdown, write_report
-    from ..report.runs import job_links, jobs_from_dirs, sample_records
+    from ..report.runs import job_links, jobs_from_dirs, recipes_of, sample_records
     from ..report.tables import STUDIES, aggregate, load_paper_results, study_table
 
     r = cfg.report
@@ -79,13 +79,17 @@ def task(cfg: DictConfig):
     jobs, missing = jobs_from_dirs(dirs)
     if not jobs:
         sys.exit(f"dbfly-report: no finished job (metrics.json + config.json) under {r.get('sweep_dir') or r.parent_run}")
+    try:
+        recipes = recipes_of(jobs)
+    except ValueError as e:
+        sys.exit(f"dbfly-report: {e}")
     agg = aggregate(jobs)
     paper = load_paper_results()
     keys = {j["key"] for j in jobs}
     studies = list(r.studies) if r.get("studies") else [s for s in STUDY_NAMES if keys & ({k for k, *_ in STUDIES[s]} - {"full"})]
     out_root = Path(r.out_dir)
     base = Path(cfg.paths.root_dir)
-    written = {"jobs": len(jobs), "unfinished_jobs": missing, "studies": {}}
+    written = {"jobs": len(jobs), "unfinished_jobs": missing, "recipes": recipes, "studies": {}}
     extra = out_root / (r.get("name") or "sweep")
     # sample episodes of the jobs that answer a maneuver (coloured by action), DBFly first
     recs = sample_records(jobs)
@@ -96,7 +100,7 @@ def task(cfg: DictConfig):
         written["labels"] = str(plot_label_distribution(json.loads(stats.read_text()), extra / "label_distribution.png"))
     for study in studies:
         out = out_root / study
-        files = write_report(study, agg, paper, out)
+        files = write_report(study, agg, paper, out, recipes)
         files["sr_spl"] = plot_sr_spl(agg, study, out / "sr_spl.png")
         table = study_table(study, agg, paper)
         links = job_links(jobs, study, run_ids, base)
@@ -112,9 +116,9 @@ def task(cfg: DictConfig):
             plots.append(("Label distribution", Path(written["labels"]), "Action labels before and after sampling "
                           "(the sweep's training data)."))
         files["html"] = write_index(out, study, table, plots, links, _mlflow_info(cfg, links, base),
-                                    source=str(r.get("sweep_dir") or f"MLflow parent run {r.parent_run}"))
+                                    source=str(r.get("sweep_dir") or f"MLflow parent run {r.parent_run}"), recipes=recipes)
         written["studies"][study] = {k: str(v) for k, v in files.items()}
-        print(to_markdown(table, study))
+        print(to_markdown(table, study, recipes))
         print()
     write_json(extra / "report.json", written)
     if missing:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .render import ARROW_TEXT, cell_parts, legend, seeds_text
+from .render import ARROW_TEXT, cell_parts, legend, recipe_note, seeds_text
 from .tables import ARROWS, METRICS, SPLIT_NAMES, SPLITS, STUDY_TITLES, display_rows
 
 CSS = """
@@ -90,9 +90,9 @@ def jobs_section(links: list[dict], mlflow: dict) -> str:
 
 
 def index_html(study: str, table: pd.DataFrame, plots: list[tuple[str, Path, str]], links: list[dict],
-               mlflow: dict | None = None, source: str | None = None) -> str:
+               mlflow: dict | None = None, source: str | None = None, recipes: dict[str, str] | None = None) -> str:
     """The page: ``plots`` as (title, png path, caption); ``links`` from
-    :func:`dbfly.report.runs.job_links`; ``mlflow`` {"parent_run", "uri", "base"}."""
+    :func:`dbfly.report.runs.job_links`; ``mlflow`` {"parent_run", "uri", "base"}; ``recipes`` {key: recipe}."""
     num, title = STUDY_TITLES[study]
     rows = display_rows(table)
     figs = []
@@ -104,14 +104,17 @@ def index_html(study: str, table: pd.DataFrame, plots: list[tuple[str, Path, str
            f"<h1>{escape(f'{num}: {title}')}</h1>"]
     if source:
         out.append(f'<p class="source">Sweep: {_code(source)}</p>')
+    note = recipe_note(recipes, table.attrs.get("keys") or [])
+    if note:
+        out.append(f'<p class="recipe">{escape(note)}</p>')
     out += [results_table(table), f'<p class="legend">{escape(legend(study, rows))}</p>', "<h2>Plots</h2>"]
     out += figs or ["<p>No plot.</p>"]
     out += [jobs_section(links, mlflow or {}), "</body>", "</html>", ""]
     return "\n".join(out)
 
 
-def write_index(out_dir, study: str, table: pd.DataFrame, plots, links, mlflow=None, source=None) -> Path:
+def write_index(out_dir, study: str, table: pd.DataFrame, plots, links, mlflow=None, source=None, recipes=None) -> Path:
     path = Path(out_dir) / "index.html"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(index_html(study, table, plots, links, mlflow, source), encoding="utf-8")
+    path.write_text(index_html(study, table, plots, links, mlflow, source, recipes), encoding="utf-8")
     return path

@@ -68,16 +68,29 @@ def legend(study: str, rows: list[Row] | None = None) -> str:
     return " ".join(x for x in (head, cells, eps) if x)
 
 
+def recipe_note(recipes: dict[str, str] | None, keys) -> str:
+    """The training recipe of the study's rows: one name when they share it, else per row."""
+    mine = {k: recipes[k] for k in keys if recipes and k in recipes}
+    if not mine:
+        return ""
+    names = sorted(set(mine.values()))
+    if len(names) == 1:
+        return f"Recipe of every row: {names[0]}."
+    return "Recipes by row: " + ", ".join(f"{k} ({r})" for k, r in mine.items()) + "."
+
+
 def _md_escape(s: str) -> str:
     return str(s).replace("|", "\\|")
 
 
-def to_markdown(table: pd.DataFrame, study: str) -> str:
-    """A pipe table: Method, Seeds, then SR/OSR/NE/SPL of each split; the legend below."""
+def to_markdown(table: pd.DataFrame, study: str, recipes: dict[str, str] | None = None) -> str:
+    """A pipe table: Method, Seeds, then SR/OSR/NE/SPL of each split; the legend below. The rows'
+    training recipe above it when ``recipes`` ({key: recipe}) is given."""
     num, title = STUDY_TITLES[study]
     rows = display_rows(table)
     head = ["Method", "Seeds"] + column_names()
-    lines = [f"### {num}: {title}", "", "| " + " | ".join(head) + " |",
+    note = recipe_note(recipes, table.attrs.get("keys") or [])
+    lines = [f"### {num}: {title}", ""] + ([note, ""] if note else []) + ["| " + " | ".join(head) + " |",
              "|" + "|".join([":---"] + ["---:"] * (len(head) - 1)) + "|"]
     for r in rows:
         cells = [_md_escape(r.label), seeds_text(r)] + [cell_text(r.cells[(s, n)], r.source) for s in SPLITS for n in METRICS]
@@ -103,7 +116,7 @@ def _cell_tex(c: Cell, source: str) -> str:
     return f"{v}{{\\scriptsize{i}}}" if i else v
 
 
-def to_latex(table: pd.DataFrame, study: str) -> str:
+def to_latex(table: pd.DataFrame, study: str, recipes: dict[str, str] | None = None) -> str:
     """A booktabs table like the paper's: Methods, Seeds, then Test / Test UO / Test US with
     SR OSR NE SPL each; the paper's rows below ours, DBFly set apart by a rule. Needs
     \\usepackage{booktabs,multirow}."""
@@ -130,18 +143,20 @@ def to_latex(table: pd.DataFrame, study: str) -> str:
         cells += [_cell_tex(r.cells[(s, n)], r.source) for s in SPLITS for n in METRICS]
         out.append("  " + " & ".join(cells) + r" \\")
     what = f"ours and the paper's {num}" if has_paper(table) else "ours"
+    note = recipe_note(recipes, keys)
     out += [r"  \bottomrule", r"\end{tabular}",
-            rf"\caption{{{latex_escape(title)} ({what}). {latex_escape(legend(study, rows))}}}",
+            rf"\caption{{{latex_escape(title)} ({what}). {latex_escape(' '.join(x for x in (note, legend(study, rows)) if x))}}}",
             rf"\label{{tab:{study}}}", r"\end{table*}", ""]
     return "\n".join(out).replace("\u00b1", r"$\pm$").replace("–", "--")
 
 
-def write_report(study: str, agg: pd.DataFrame | None, paper: pd.DataFrame | None, out_dir: str | Path) -> dict[str, Path]:
+def write_report(study: str, agg: pd.DataFrame | None, paper: pd.DataFrame | None, out_dir: str | Path,
+                 recipes: dict[str, str] | None = None) -> dict[str, Path]:
     """Write ``<out_dir>/<study>.md`` and ``<out_dir>/<study>.tex``; returns {"md": path, "tex": path}."""
     table = study_table(study, agg, paper)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"md": out / f"{study}.md", "tex": out / f"{study}.tex"}
-    paths["md"].write_text(to_markdown(table, study), encoding="utf-8")
-    paths["tex"].write_text(to_latex(table, study), encoding="utf-8")
+    paths["md"].write_text(to_markdown(table, study, recipes), encoding="utf-8")
+    paths["tex"].write_text(to_latex(table, study, recipes), encoding="utf-8")
     return paths

@@ -18,6 +18,7 @@ from .tables import SPLITS, STUDIES, row_label
 
 _RUN_LINE = re.compile(r"MLflow run ([0-9a-f]{32})(?: \(parent ([0-9a-f]{32}|None)\))?(?: at (\S+))?")
 LOGS = ("train.log", "eval.log")
+DEFAULT_RECIPE = "default"  # a run without recipe_name: its model's default recipe (conf/train, conf/model)
 
 
 def jobs_from_dirs(dirs) -> tuple[list[dict], list[str]]:
@@ -30,8 +31,23 @@ def jobs_from_dirs(dirs) -> tuple[list[dict], list[str]]:
         cfg = json.loads((d / "config.json").read_text())
         key = cfg.get("job_name") or cfg.get("variant", {}).get("name")
         jobs.append({"key": key, "seed": int(cfg.get("seed", 0)), "metrics": json.loads((d / "metrics.json").read_text()),
-                     "dir": str(d)})
+                     "dir": str(d), "recipe": cfg.get("recipe_name") or DEFAULT_RECIPE})
     return jobs, missing
+
+
+def recipes_of(jobs: list[dict]) -> dict[str, str]:
+    """{key: recipe} of the jobs; a key whose seeds ran under different recipes is refused, since
+    its row would average two trainings (report each recipe from its own sweep directory)."""
+    seen: dict[str, dict[str, list[str]]] = {}
+    for j in jobs:
+        seen.setdefault(str(j["key"]), {}).setdefault(j.get("recipe") or DEFAULT_RECIPE, []).append(str(j["dir"]))
+    mixed = {k: v for k, v in seen.items() if len(v) > 1}
+    if mixed:
+        what = "; ".join(f"{k}: " + ", ".join(f"recipe {r} ({len(ds)} runs, e.g. {ds[0]})" for r, ds in sorted(v.items()))
+                         for k, v in sorted(mixed.items()))
+        raise ValueError(f"rows mixing recipes would average different trainings: {what}. "
+                         "Give each recipe its own sweep directory (or a directory of links to its runs)")
+    return {k: next(iter(v)) for k, v in seen.items()}
 
 
 def mlflow_of_dir(d: Path) -> dict:
