@@ -164,6 +164,16 @@ def test_learner_levers_and_embedded_ablation_studies():
         assert dag.model == grounded.model and dag.train.grounding == grounded.train.grounding
         assert dag.train.max_epochs + rounds * dag.train.dagger_epochs == grounded.train.max_epochs == 3
         assert dag.train.dagger_states_per_episode is None and dag.train.dagger_episodes == 128
+    # the committed study file of the ablation under that recipe is the command-line switch, key by key
+    from omegaconf import OmegaConf
+
+    study = compose_train(["experiment=embedded_ablation_grounded_dagger"])
+    switch = compose_train(["experiment=embedded_ablation", "recipe=grounded_dagger"])
+    a, b = (OmegaConf.to_container(c, resolve=False) for c in (study, switch))
+    assert a.pop("study") == "embedded_ablation_grounded_dagger" and b.pop("study") == "embedded_ablation"
+    a.pop("hydra"), b.pop("hydra")
+    assert a == b and study.recipe_name == "grounded_dagger" and study.threads == 1
+    assert list(study.hydra.sweeper.rows) == list(switch.hydra.sweeper.rows) and study.hydra.launcher.n_jobs == 2
     cfg = compose_train(["experiment=embedded_ablation"])
     jobs = set(study_rows(cfg))
     variants = {"full", "wo_vgsd", "wo_smdc", "wo_corr", "wo_stop", "wo_s", "wo_cv", "wo_cvs"}
