@@ -11,3 +11,5 @@ report:
   out_dir: ${paths.root_dir}/reports
   name: null  # subdirectory for the sweep-level plots (default: sweep)
   label_stats: null  # a label_stats.json (dbfly-data stats) for the label-distribution plot
+  compare_to: full  # each row's SR against this row's, paired by seed (<study>/contrasts.md); null: none
+  n_boot: 2000  # bootstrap resamples of those paired intervals

@@ -57,6 +57,7 @@ def _mlflow_info(cfg: DictConfig, links: list[dict], base: Path) -> dict:
 
 
 def task(cfg: DictConfig):
+    from ..report.contrasts import contrasts_markdown, study_contrasts
     from ..report.html import write_index
     from ..report.plots import plot_label_distribution, plot_sr_spl, plot_trajectories
     from ..report.render import to_markdown, write_report
@@ -115,11 +116,24 @@ def task(cfg: DictConfig):
         if written.get("labels"):
             plots.append(("Label distribution", Path(written["labels"]), "Action labels before and after sampling "
                           "(the sweep's training data)."))
+        contrasts = None
+        items = study_contrasts(study, jobs, str(r.compare_to), int(r.n_boot), int(cfg.seed)) if r.get("compare_to") else []
+        if items:
+            contrasts = contrasts_markdown(study, items, str(r.compare_to))
+            (out / "contrasts.md").write_text(contrasts, encoding="utf-8")
+            write_json(out / "contrasts.json", {"reference": str(r.compare_to), "rows": items})
+            files["contrasts"] = out / "contrasts.md"
+            failed = [it["key"] for it in items if it.get("error")]
+            if failed:
+                print(f"note: {len(failed)} rows of {study} not compared against {r.compare_to} (see contrasts.md): {failed}")
         files["html"] = write_index(out, study, table, plots, links, _mlflow_info(cfg, links, base),
-                                    source=str(r.get("sweep_dir") or f"MLflow parent run {r.parent_run}"), recipes=recipes)
+                                    source=str(r.get("sweep_dir") or f"MLflow parent run {r.parent_run}"), recipes=recipes,
+                                    contrasts=contrasts)
         written["studies"][study] = {k: str(v) for k, v in files.items()}
         print(to_markdown(table, study, recipes))
         print()
+        if contrasts:
+            print(contrasts)
     write_json(extra / "report.json", written)
     if missing:
         print(f"note: {len(missing)} job directories without metrics.json were left out: {missing[:5]}")

@@ -90,9 +90,11 @@ def jobs_section(links: list[dict], mlflow: dict) -> str:
 
 
 def index_html(study: str, table: pd.DataFrame, plots: list[tuple[str, Path, str]], links: list[dict],
-               mlflow: dict | None = None, source: str | None = None, recipes: dict[str, str] | None = None) -> str:
+               mlflow: dict | None = None, source: str | None = None, recipes: dict[str, str] | None = None,
+               contrasts: str | None = None) -> str:
     """The page: ``plots`` as (title, png path, caption); ``links`` from
-    :func:`dbfly.report.runs.job_links`; ``mlflow`` {"parent_run", "uri", "base"}; ``recipes`` {key: recipe}."""
+    :func:`dbfly.report.runs.job_links`; ``mlflow`` {"parent_run", "uri", "base"}; ``recipes`` {key: recipe};
+    ``contrasts``: the paired comparisons against the reference row, as Markdown (shown as text)."""
     num, title = STUDY_TITLES[study]
     rows = display_rows(table)
     figs = []
@@ -109,12 +111,15 @@ def index_html(study: str, table: pd.DataFrame, plots: list[tuple[str, Path, str
         out.append(f'<p class="recipe">{escape(note)}</p>')
     out += [results_table(table), f'<p class="legend">{escape(legend(study, rows))}</p>', "<h2>Plots</h2>"]
     out += figs or ["<p>No plot.</p>"]
+    if contrasts:
+        out += ["<h2>Against the reference, paired by seed</h2>", f'<pre class="contrasts">{escape(contrasts)}</pre>']
     out += [jobs_section(links, mlflow or {}), "</body>", "</html>", ""]
     return "\n".join(out)
 
 
-def write_index(out_dir, study: str, table: pd.DataFrame, plots, links, mlflow=None, source=None, recipes=None) -> Path:
+def write_index(out_dir, study: str, table: pd.DataFrame, plots, links, mlflow=None, source=None, recipes=None,
+                contrasts=None) -> Path:
     path = Path(out_dir) / "index.html"
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(index_html(study, table, plots, links, mlflow, source, recipes), encoding="utf-8")
+    path.write_text(index_html(study, table, plots, links, mlflow, source, recipes, contrasts), encoding="utf-8")
     return path
