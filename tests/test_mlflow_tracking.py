@@ -394,3 +394,37 @@ def test_multirun_parent_is_created_with_the_default_paths(tmp_path):
     assert parent and f"PARENT {parent}" in r.stdout
     client = MlflowClient(ml.tracking_uri(None, tmp_path / "outputs" / "logs"))  # the default log_dir under the cwd
     assert client.get_run(parent).info.run_name == "learner_levers"
+
+
+@pytest.mark.parametrize("how, status", [("raise", "FAILED"), ("sigterm", "KILLED"), ("ok", "FINISHED")])
+def test_a_stopped_sweep_does_not_leave_its_parent_running(tmp_path, how, status):
+    """A Hydra app on the real dbfly-train config (its callback included) whose first job raises, or
+    whose process gets SIGTERM (pkill), or which ends normally: the parent run's final status."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from dbfly.cli.common import CONFIG_DIR
+
+    app = tmp_path / "app.py"
+    app.write_text(
+        "import os, signal, sys\n"
+        "import hydra\n"
+        "MODE = sys.argv.pop(1)  # before Hydra parses the overrides\n"
+        f"@hydra.main(config_path={str(CONFIG_DIR)!r}, config_name='train_app', version_base=None)\n"
+        "def main(cfg):\n"
+        "    if MODE == 'raise':\n"
+        "        raise RuntimeError('job failed')\n"
+        "    if MODE == 'sigterm':\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "main()\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("DBFLY_ROOT", "DBFLY_MLFLOW_PARENT_RUN_ID")}
+    r = subprocess.run([sys.executable, str(app), how, "experiment=learner_levers", 'hydra.sweeper.rows=["job=random"]',
+                        "hydra.sweeper.params.seed=1", "hydra.sweep.dir=sweep"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=120)
+    expect_rc = {"raise": 1, "sigterm": -signal.SIGTERM, "ok": 0}[how]
+    assert r.returncode == expect_rc, r.stderr[-3000:]
+    parent = ml.read_parent_marker(tmp_path / "sweep")
+    client = MlflowClient(ml.tracking_uri(None, tmp_path / "outputs" / "logs"))
+    assert client.get_run(parent).info.status == status

@@ -78,7 +78,10 @@ except ImportError:  # pragma: no cover
 
 
 class SweepCallback(_HydraCallback):
-    """Hydra callback: the parent run of a multirun sweep, created before any job starts."""
+    """Hydra callback: the parent run of a multirun sweep, created before any job starts.
+
+    The parent ends FINISHED after the last job. A sweep that stops before (a job raised, Ctrl-C) ends it
+    FAILED when the process exits, one killed by SIGTERM ends it KILLED, so that no parent stays RUNNING."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
         if config.get("tracking") is None or not config.tracking.enabled:
@@ -100,13 +103,38 @@ class SweepCallback(_HydraCallback):
         ml.write_parent_marker(sweep, run_id)
         self._parent = (uri, run_id)
         log.info("MLflow parent run %s for sweep %s", run_id, sweep)
+        self._close_if_stopped()
+
+    def _close_if_stopped(self) -> None:
+        import atexit
+        import os
+        import signal
+
+        atexit.register(self._end, "FAILED")
+        if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:  # never replace a handler someone else set
+            def on_term(signum, frame):
+                self._end("KILLED")
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                os.kill(os.getpid(), signal.SIGTERM)
+            signal.signal(signal.SIGTERM, on_term)
+
+    def _end(self, status: str) -> None:
+        parent, self._parent = getattr(self, "_parent", None), None
+        if parent is None:
+            return
+        from . import mlflow_log as ml
+
+        try:
+            ml.finish_run(parent[0], parent[1], status)
+            if status != "FINISHED":
+                log.warning("MLflow parent run %s ended %s: the sweep stopped before its last job", parent[1], status)
+        except Exception as e:  # noqa: BLE001 - at exit: say it, do not mask the sweep's own error
+            if status == "FINISHED":
+                raise
+            log.warning("could not end MLflow parent run %s as %s: %s", parent[1], status, e)
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
-        parent = getattr(self, "_parent", None)
-        if parent is not None:
-            from . import mlflow_log as ml
-
-            ml.finish_run(parent[0], parent[1], "FINISHED")
+        self._end("FINISHED")
 
 
 def log_report(uri: str, run_id: str, report_dir: Path) -> None:
