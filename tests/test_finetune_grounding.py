@@ -211,3 +211,43 @@ def test_grounding_finds_its_modules_inside_a_lora_model(model_and_batch, tmp_pa
         assert lora and any(p.grad is not None and p.grad.abs().sum() > 0 for p in lora)
     finally:
         g.remove()
+
+
+@pytest.mark.parametrize("stem", ["linear", "conv"])
+def test_each_token_label_is_the_token_the_merger_emits_for_its_square(tmp_path, stem):
+    """End to end through the processor, the patch stem and the merger: a square painted into one
+    view changes exactly the merged token that block_pixels (front view first, then down) labels
+    with it. The attention blocks are removed, so no token mixes with another; a row/column swap,
+    a wrong view order or a wrong merge grouping moves the changed token away from the label."""
+    from dbfly.model.encoding import image_inputs
+    from dbfly.model.loading import load_model_and_processor
+    from dbfly.model.tiny import ensure_tiny_model
+
+    size = 96  # 3 x 3 merged tokens per view: off-diagonal squares tell rows from columns
+    kw = {"patch_stem": "conv", "patch_init": "random"} if stem == "conv" else {}
+    model, proc = load_model_and_processor(ensure_tiny_model(tmp_path, seed=0, image_size=size, **kw))
+    vc = model.config.vision_config
+    block = int(vc.patch_size) * int(vc.spatial_merge_size)  # as dbfly-train derives it
+    visual = model.model.visual
+    visual.blocks = torch.nn.ModuleList()  # patch stem + position embedding -> merger, token by token
+    grey = np.full((size, size, 3), 90, np.uint8)
+
+    def merged(front, down):
+        with torch.no_grad():
+            x = image_inputs(proc, [front, down])
+            return visual(x["pixel_values"], grid_thw=x["image_grid_thw"]).pooler_output
+
+    base = merged(grey, grey)
+    tokens = (size // block) ** 2
+    assert base.shape[0] == 2 * tokens
+    for view in (0, 1):
+        for r, c in ((0, 2), (2, 0), (1, 1), (2, 1)):
+            mask = np.zeros((size, size), bool)
+            mask[r * block + 4:r * block + 20, c * block + 9:c * block + 27] = True
+            img = grey.copy()
+            img[mask] = (230, 30, 40)
+            out = merged(img, grey) if view == 0 else merged(grey, img)
+            changed = ((out - base).abs().amax(dim=1) > 1e-6).nonzero().flatten().tolist()
+            label = view * tokens + int(np.argmax(block_pixels(mask, block)))
+            assert label == view * tokens + r * (size // block) + c  # by hand: row-major squares
+            assert changed == [label], (view, r, c, changed)
