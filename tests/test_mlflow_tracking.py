@@ -337,6 +337,7 @@ def test_train_multirun_lands_in_configured_experiment(tiny_bench, tmp_path):
     client, names = MlflowClient(uri), _experiment_names(uri)
     runs = client.search_runs(list(names))
     assert sorted(r.info.run_name for r in runs) == ["e2e", "fixed", "random"]
+    assert {r.info.status for r in runs} == {"FINISHED"}
     assert {names[r.info.experiment_id] for r in runs} == {"e2e"} and sorted(names.values()) == ["Default", "e2e"]
 
 

@@ -174,6 +174,12 @@ def test_learner_levers_and_embedded_ablation_studies():
     a.pop("hydra"), b.pop("hydra")
     assert a == b and study.recipe_name == "grounded_dagger" and study.threads == 1
     assert list(study.hydra.sweeper.rows) == list(switch.hydra.sweeper.rows) and study.hydra.launcher.n_jobs == 2
+    # a baseline row trains nothing, so the recipe's DAgger round does not apply to it (dbfly-train refuses
+    # rounds without a trained policy); zero-shot still evaluates the recipe's base
+    for job in ("random", "fixed", "expert", "zero_shot"):
+        base = compose_train([f"job={job}", "recipe=grounded_dagger"])
+        assert base.train.dagger_rounds == 0 and base.recipe_name == "grounded_dagger", job
+    assert compose_train(["job=zero_shot", "recipe=grounded_dagger"]).model == grounded.model
     cfg = compose_train(["experiment=embedded_ablation"])
     jobs = set(study_rows(cfg))
     variants = {"full", "wo_vgsd", "wo_smdc", "wo_corr", "wo_stop", "wo_s", "wo_cv", "wo_cvs"}
@@ -256,3 +262,16 @@ def test_the_grounded_recipe_is_refused_for_a_real_model():
         with pytest.raises(SystemExit, match=f"recipe={recipe} is the tiny model's embedded recipe.*model=qwen3vl_8b"):
             check_train_config(cfg)
         check_train_config(compose_train([f"recipe={recipe}"]))  # the tiny model it is for passes
+
+
+def test_a_baseline_row_runs_under_the_dagger_recipe(tiny_bench, tmp_path):
+    """Regression: under recipe=grounded_dagger the baseline rows of experiment=embedded_ablation stopped the
+    sweep ("train.dagger_rounds needs a trained VLM policy"): a scripted baseline trains nothing."""
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "job=random", "recipe=grounded_dagger",
+                        f"data.root={tiny_bench}", "tracking=none", f"paths.cache_dir={tmp_path / 'cache'}",
+                        "eval.max_steps=3", "train.eval_splits=test", "threads=1", "eval.progress=false",
+                        f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    summary = json.loads((tmp_path / "run" / "train_summary.json").read_text())
+    assert summary["job"] == "random" and "test" in json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").glob("tiny-qwen3vl-*"))  # no base built

@@ -3,3 +3,5 @@
 defaults:
   - override /policy: random
 job_name: random
+train:
+  dagger_rounds: 0  # nothing is trained here, so a recipe's DAgger rounds (recipe=grounded_dagger) do not apply

@@ -4,4 +4,5 @@ defaults:
   - override /variant: full
 train:
   enabled: false
+  dagger_rounds: 0  # nothing is trained here, so a recipe's DAgger rounds (recipe=grounded_dagger) do not apply
 job_name: zero_shot
