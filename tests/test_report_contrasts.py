@@ -102,3 +102,5 @@ def test_dbfly_report_writes_the_contrasts(sweep):
     assert "| w/o SMDC | 0, 1 | -50 [" in (out / "contrasts.md").read_text()
     assert '<pre class="contrasts">' in (out / "index.html").read_text()
     assert "Recipe of every row: grounded_dagger." in (out / "table3_ablation.md").read_text()
+    assert json.loads((root / "out" / "sweep" / "report.json").read_text())["contrasts_not_compared"] == {
+        "table3_ablation": []}  # every row paired: none left out, and the count is there to say so

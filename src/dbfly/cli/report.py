@@ -124,6 +124,7 @@ def task(cfg: DictConfig):
             write_json(out / "contrasts.json", {"reference": str(r.compare_to), "rows": items})
             files["contrasts"] = out / "contrasts.md"
             failed = [it["key"] for it in items if it.get("error")]
+            written.setdefault("contrasts_not_compared", {})[study] = failed
             if failed:
                 print(f"note: {len(failed)} rows of {study} not compared against {r.compare_to} (see contrasts.md): {failed}")
         files["html"] = write_index(out, study, table, plots, links, _mlflow_info(cfg, links, base),
