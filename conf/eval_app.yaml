@@ -14,3 +14,8 @@ hydra:
   callbacks:
     mlflow_sweep:  # a multirun's parent MLflow run, as in dbfly-train
       _target_: dbfly.tracking.jobs.SweepCallback
+  # dbfly-eval reevaluate +run=RUN: named after the job (RUN's directory name), not the app's defaults
+  run:
+    dir: ${paths.output_dir}/${hydra:job.name}/${command}/${now:%Y-%m-%d_%H-%M-%S}_${dbfly_run_name:${oc.select:run,''},${oc.select:job_name,${variant.name}}_seed${seed}}
+  sweep:
+    subdir: ${hydra:job.num}_${dbfly_run_name:${oc.select:run,''},${oc.select:job_name,${variant.name}}_seed${seed}}

@@ -11,6 +11,19 @@ CONFIG_DIR = str(Path(__file__).resolve().parents[1] / "conf")
 log = logging.getLogger("dbfly")
 
 
+def _register_resolvers() -> None:
+    """${dbfly_run_name:${oc.select:run,''},DEFAULT}: a re-evaluation's directory is named after its job."""
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("dbfly_run_name"):
+        from .reevaluate import run_name
+
+        OmegaConf.register_new_resolver("dbfly_run_name", lambda run, default: run_name(run, str(default)))
+
+
+_register_resolvers()
+
+
 def split_command(argv: list[str], commands: tuple[str, ...], prog: str,
                   default: str | None = None) -> tuple[str | None, list[str]]:
     """`prog [CMD] overrides...` -> (CMD or `default`, overrides); Hydra's own flags pass through.

@@ -7,6 +7,7 @@
     dbfly-eval metrics hydra.run.dir=RUN                    # merge shards / recompute metrics
     dbfly-eval compare +a=RUN_A +b=RUN_B                    # paired SR/SPL difference on the same episodes
     dbfly-eval behaviour +runs=[RUN,...]                    # prior copied, direction right where the prior is wrong
+    dbfly-eval reevaluate +run=RUN data.root=DIR             # a trained job's weights on another benchmark
 """
 from __future__ import annotations
 
@@ -48,6 +49,15 @@ def task(cfg: DictConfig):
         return compare(cfg, out)
     if cfg.command == "behaviour":
         return behaviour(cfg, out)
+    if cfg.command == "reevaluate":
+        from hydra.core.hydra_config import HydraConfig
+
+        from .reevaluate import reevaluate
+
+        metrics = reevaluate(cfg, out, HydraConfig.get().overrides.task)
+        print_table(metrics)
+        print(f"records, metrics.json and recordings in {out}")
+        return metrics
     if cfg.command == "metrics":
         metrics = metrics_from_run(out, cfg.eval.protocol, int(cfg.eval.n_boot), int(cfg.seed))
         write_metrics(out, metrics)
@@ -122,7 +132,7 @@ def behaviour(cfg: DictConfig, out):
     return res
 
 
-COMMANDS = ("evaluate", "metrics", "compare", "behaviour")
+COMMANDS = ("evaluate", "metrics", "compare", "behaviour", "reevaluate")
 
 
 def main() -> None:
