@@ -247,3 +247,39 @@ def test_recipe_line_names_the_rows_training():
     both = {"wo_vgsd": "default", "full": "grounded_dagger"}
     assert recipe_note(both, table.attrs["keys"]) == "Recipes by row: wo_vgsd (default), full (grounded_dagger)."
     assert recipe_note(both, []) == "" and recipe_note(None, table.attrs["keys"]) == ""
+
+
+def test_the_zero_shot_row_is_named_after_the_model_its_runs_loaded(tmp_path):
+    """Table 2's zero-shot row evaluates the run's own base: in the embedded setting the tiny model, which
+    must not be shown as "Qwen3-VL-8B"; the paper's Qwen3-VL-8B row stays beside it as (paper)."""
+    import json
+
+    from dbfly.report.contrasts import study_contrasts
+    from dbfly.report.runs import job_links, jobs_from_dirs
+
+    def job(model):
+        return [{"key": "zero_shot", "seed": 0, "model": model, "metrics": {"test": _split(0.0)}},
+                {"key": "full", "seed": 0, "model": model, "metrics": {"test": _split(20.0)}}]
+
+    paper = load_paper_results()
+    tiny = [r.label for r in display_rows(study_table("table2_comparison", aggregate(job("tiny")), paper))]
+    assert "Tiny pretrained base, zero-shot (ours)" in tiny and "Qwen3-VL-8B (zero-shot) (paper)" in tiny
+    assert not any(lab.startswith("Qwen3-VL-8B") and "(paper)" not in lab for lab in tiny)
+    real = [r.label for r in display_rows(study_table("table2_comparison", aggregate(job("qwen3vl_8b")), paper))]
+    assert "Qwen3-VL-8B (zero-shot) (ours)" in real and not any("Tiny" in lab for lab in real)
+    # two models under one key are both named, not averaged under one name
+    mixed = job("tiny") + [{"key": "zero_shot", "seed": 1, "model": "qwen25vl_7b", "metrics": {"test": _split(0.0)}}]
+    assert "Qwen2.5-VL-7B / Tiny pretrained base, zero-shot (ours)" in study_table(
+        "table2_comparison", aggregate(mixed), paper).index
+    # the model comes from each run's config.json, and the run links and contrasts use the same label
+    for key in ("zero_shot", "full"):
+        d = tmp_path / key
+        (d / "records").mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps({"job_name": key, "seed": 0, "model": {"name": "tiny"}}))
+        (d / "metrics.json").write_text(json.dumps({"test": _split(0.0)}))
+        (d / "records" / "test.jsonl").write_text(json.dumps({"id": "e1", "success": key == "full", "spl": 0.0}) + "\n")
+    jobs, _ = jobs_from_dirs([tmp_path / "zero_shot", tmp_path / "full"])
+    assert {j["key"]: j["model"] for j in jobs} == {"zero_shot": "tiny", "full": "tiny"}
+    assert [lk["method"] for lk in job_links(jobs, "table2_comparison")][0] == "Tiny pretrained base, zero-shot (ours)"
+    assert [c["method"] for c in study_contrasts("table2_comparison", jobs, n_boot=10)] == [
+        "Tiny pretrained base, zero-shot (ours)"]

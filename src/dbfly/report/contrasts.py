@@ -9,7 +9,7 @@ import math
 
 from ..evaluation.compare import compare_runs
 from .render import DASH, compact
-from .tables import SPLIT_NAMES, SPLITS, STUDIES, row_label
+from .tables import SPLIT_NAMES, SPLITS, STUDIES, models_of, row_label
 
 COLUMNS = (*SPLITS, "overall")
 
@@ -27,6 +27,7 @@ def study_contrasts(study: str, jobs: list[dict], reference: str = "full", n_boo
     {key, method, seeds (compared), unpaired (seeds of only one side), splits: compare_runs(...)}, and
     ``error`` where the runs' records could not be paired; none when the reference row has no run."""
     runs = runs_by_seed(jobs)
+    model = models_of(jobs)
     ref = runs.get(reference, {})
     out: list[dict] = []
     if not ref:
@@ -35,7 +36,7 @@ def study_contrasts(study: str, jobs: list[dict], reference: str = "full", n_boo
         if key is None or key == reference or key not in runs:
             continue
         seeds = sorted(set(runs[key]) & set(ref))
-        item = {"key": key, "method": row_label(key, prow), "seeds": seeds,
+        item = {"key": key, "method": row_label(key, prow, model.get(key)), "seeds": seeds,
                 "unpaired": sorted(set(runs[key]) ^ set(ref)), "splits": {}}
         if seeds:
             try:  # a row whose records cannot be paired is shown with why, the other rows still compared

@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from ..vocab import ACTIONS
-from .tables import SPLIT_NAMES, SPLITS, STUDIES, row_label
+from .tables import SPLIT_NAMES, SPLITS, STUDIES, models_of, row_label
 
 _UNKNOWN = "(none)"
 
@@ -63,7 +63,8 @@ def sr_spl_figure(agg, study: str | None) -> Figure:
     if study is not None:
         if study not in STUDIES:
             raise KeyError(f"unknown study {study!r}; known: {list(STUDIES)}")
-        rows = [(k, row_label(k, r)) for k, r, _ in STUDIES[study] if k is not None]
+        model = models_of(agg.to_dict("records")) if agg is not None and len(agg) and "model" in agg else {}
+        rows = [(k, row_label(k, r, model.get(k))) for k, r, _ in STUDIES[study] if k is not None]
     else:
         rows = [(k, k) for k in dict.fromkeys(agg["key"])] if agg is not None and len(agg) else []
     idx = agg.set_index(["key", "split"]) if agg is not None and len(agg) else None

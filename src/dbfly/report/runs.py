@@ -14,7 +14,7 @@ import re
 import shlex
 from pathlib import Path
 
-from .tables import SPLITS, STUDIES, row_label
+from .tables import SPLITS, STUDIES, models_of, row_label
 
 _RUN_LINE = re.compile(r"MLflow run ([0-9a-f]{32})(?: \(parent ([0-9a-f]{32}|None)\))?(?: at (\S+))?")
 LOGS = ("train.log", "eval.log")
@@ -31,7 +31,8 @@ def jobs_from_dirs(dirs) -> tuple[list[dict], list[str]]:
         cfg = json.loads((d / "config.json").read_text())
         key = cfg.get("job_name") or cfg.get("variant", {}).get("name")
         jobs.append({"key": key, "seed": int(cfg.get("seed", 0)), "metrics": json.loads((d / "metrics.json").read_text()),
-                     "dir": str(d), "recipe": cfg.get("recipe_name") or DEFAULT_RECIPE})
+                     "dir": str(d), "recipe": cfg.get("recipe_name") or DEFAULT_RECIPE,
+                     "model": (cfg.get("model") or {}).get("name")})
     return jobs, missing
 
 
@@ -98,7 +99,8 @@ def job_links(jobs: list[dict], study: str | None = None, run_ids: dict | None =
     method, key, seed, dir (as shown), MLflow run id, parent and URI, Rerun commands."""
     rows = STUDIES[study] if study is not None else []
     order = {k: i for i, (k, _, _) in enumerate(rows) if k is not None}
-    labels = {k: row_label(k, r) for k, r, _ in rows if k is not None}
+    model = models_of(jobs)
+    labels = {k: row_label(k, r, model.get(k)) for k, r, _ in rows if k is not None}
     chosen = [j for j in jobs if study is None or j["key"] in order]
     chosen.sort(key=lambda j: (order.get(j["key"], len(order)), str(j["key"]), int(j["seed"])))
     run_ids = run_ids or {}

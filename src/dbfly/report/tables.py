@@ -100,8 +100,28 @@ def t975(df: int) -> float:
             + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * v**3))
 
 
-def row_label(key: str | None, paper_row: str) -> str:
+# The zero-shot row evaluates whatever base its run loaded (the embedded setting: the tiny pretrained base), so
+# it is named after that model; only Qwen3-VL-8B's run is the paper's row.
+ZERO_SHOT_MODELS = {"qwen3vl_8b": "Qwen3-VL-8B", "qwen25vl_7b": "Qwen2.5-VL-7B", "tiny": "Tiny pretrained base",
+                    "dbfly_release": "DBFly release checkpoint"}
+
+
+def row_label(key: str | None, paper_row: str, model: str | None = None) -> str:
+    """The row's label: the paper's row name, ours "in the style of", the zero-shot row by its run's model."""
+    if key == "zero_shot" and model and model != "qwen3vl_8b":
+        names = " / ".join(ZERO_SHOT_MODELS.get(m, m) for m in model.split("/"))
+        return f"{names}, zero-shot (ours)"
     return LABELS.get(key, paper_row) if key is not None else paper_row
+
+
+def models_of(rows) -> dict[str, str]:
+    """{key: model name} of jobs or aggregate rows (several models of one key joined by "/")."""
+    seen: dict[str, set] = {}
+    for r in rows:
+        for m in str(r.get("model") or "").split("/"):
+            if m:
+                seen.setdefault(str(r["key"]), set()).add(m)
+    return {k: "/".join(sorted(v)) for k, v in seen.items()}
 
 
 # ----------------------------------------------------------------------------- paper numbers
@@ -137,10 +157,11 @@ def aggregate(jobs: list[dict]) -> pd.DataFrame:
     split, n_seeds, seeds, N (episodes of one job; the smallest if the seeds differ),
     N_total (over seeds), ci_kind ("t" across seeds, "bootstrap" over episodes for a single
     seed), and per metric the mean ``M``, ``M_lo``, ``M_hi`` and ``M_sd`` (across seeds; NaN
-    with one seed), plus end_reasons summed over seeds. A split with no numeric SR (not a
+    with one seed), plus end_reasons summed over seeds and the runs' model (names joined by "/"). A split with no numeric SR (not a
     split dict) is skipped.
     """
     groups: dict[tuple[str, str], list[tuple[int, dict]]] = {}
+    models: dict[str, set] = {}
     seen: set[tuple[str, int]] = set()
     for j in jobs:
         key, seed = str(j["key"]), int(j["seed"])
@@ -150,6 +171,7 @@ def aggregate(jobs: list[dict]) -> pd.DataFrame:
         for split, m in (j.get("metrics") or {}).items():
             if isinstance(m, dict) and m.get("SR") is not None:
                 groups.setdefault((key, split), []).append((seed, m))
+                models.setdefault(key, set()).add(str(j.get("model") or ""))
 
     order = {s: i for i, s in enumerate(SPLITS)}
     rows = []
@@ -162,7 +184,8 @@ def aggregate(jobs: list[dict]) -> pd.DataFrame:
                 ends[r] = ends.get(r, 0) + int(c)
         row = {"key": key, "split": split, "n_seeds": len(items), "seeds": tuple(s for s, _ in items),
                "N": min(ns) if ns else np.nan, "N_total": sum(ns) if ns else np.nan,
-               "ci_kind": "t" if len(items) >= 2 else "bootstrap", "end_reasons": ends}
+               "ci_kind": "t" if len(items) >= 2 else "bootstrap", "end_reasons": ends,
+               "model": "/".join(sorted(m for m in models.get(key, ()) if m))}
         for name in METRICS:
             vals = np.array([_value(m, name) for _, m in items])
             vals = vals[np.isfinite(vals)]
@@ -180,7 +203,7 @@ def aggregate(jobs: list[dict]) -> pd.DataFrame:
             row.update({name: mean, f"{name}_lo": lo, f"{name}_hi": hi, f"{name}_sd": sd})
         rows.append(row)
     cols = ["key", "split", "n_seeds", "seeds", "N", "N_total", "ci_kind"] + \
-        [f"{n}{s}" for n in METRICS for s in ("", "_lo", "_hi", "_sd")] + ["end_reasons"]
+        [f"{n}{s}" for n in METRICS for s in ("", "_lo", "_hi", "_sd")] + ["end_reasons", "model"]
     return pd.DataFrame(rows, columns=cols)
 
 
@@ -208,7 +231,8 @@ def study_table(study: str, agg: pd.DataFrame | None, paper: pd.DataFrame | None
     pap = paper.set_index(["table", "row", "split"])
     if not pap.index.is_unique:
         raise ValueError("paper results: duplicated (table, row, split)")
-    labels = [row_label(k, r) for k, r, _ in rows]
+    model = models_of(agg.to_dict("records")) if agg is not None and len(agg) and "model" in agg else {}
+    labels = [row_label(k, r, model.get(k)) for k, r, _ in rows]
     if len(set(labels)) != len(labels):
         raise ValueError(f"study {study}: duplicated row labels {labels}")
     out = pd.DataFrame(np.nan, index=pd.Index(labels, name="method"), columns=_columns())
