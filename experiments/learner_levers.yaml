@@ -3,7 +3,8 @@
 # from the random-init tiny model, from the pretrained base (the default), from the pretrained
 # base with one DAgger round, at lr 1e-3, and from bases pretrained with dense grounding
 # (linear patch embedding, or the conv patch stem), and that base fine-tuned with grounding terms
-# beside eq. 13 (train.grounding), with one or two DAgger rounds on top. One lever alone:
+# beside eq. 13 (train.grounding), with one or two DAgger rounds on top, and one round whose flights go
+# on past a wrong stop with the teacher's step (train.dagger_teacher_stop). One lever alone:
 # 'hydra.sweeper.rows=["job=full_conv_dense"]'. Jobs run one at a time (basic launcher, both
 # cores), so each job's time is its own. Run:
 #   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
@@ -19,6 +20,7 @@ hydra:
     rows: [job=full_random_init, variant=full, job=full_dagger, job=full_lr1e-3, job=full_dense_base, job=full_conv_dense,
             job=full_conv_dense_lr1e-3, job=full_conv_dense_grounded,
             job=full_grounded, job=full_conv_dense_target, job=full_conv_dense_dense,
-            job=full_conv_dense_grounded_dagger, job=full_conv_dense_grounded_dagger2]
+            job=full_conv_dense_grounded_dagger, job=full_conv_dense_grounded_dagger2,
+            job=full_conv_dense_grounded_dagger_teacher]
     params:
       seed: 42,1,2

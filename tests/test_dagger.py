@@ -218,7 +218,8 @@ def test_settings_are_validated_with_the_key_named():
     assert dagger_settings({"dagger_states_per_episode": None, "dagger_max_samples": 0}).max_samples == 0
 
 
-def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path):
+@pytest.mark.parametrize("teacher", [False, True])
+def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher):
     run = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}", "tracking=none",
                         f"paths.cache_dir={tmp_path / 'cache'}", "++model.pretrain.enabled=false", "threads=1",
@@ -227,7 +228,8 @@ def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path):
                         "eval.max_steps=3", "eval.rerun=none", "eval.progress=false", "trainer.enable_progress_bar=false",
                         "trainer.log_every_n_steps=1",
                         "train.dagger_rounds=1", "train.dagger_episodes=3", "train.dagger_states_per_episode=3",
-                        f"hydra.run.dir={run}"], capture_output=True, text=True)
+                        f"train.dagger_teacher_stop={str(teacher).lower()}", f"hydra.run.dir={run}"],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     summary = json.loads((run / "train_summary.json").read_text())
     dg = summary["dagger"]
@@ -249,3 +251,13 @@ def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path):
     test_recs = (run / "records" / "test.jsonl").read_text().splitlines()
     assert summary["policy_stats"]["decisions"] == sum(json.loads(x)["steps"] for x in test_recs)  # evaluation's alone
     assert "DAgger round 1" in r.stderr + r.stdout
+    # the teacher's steps are counted in the round's report, one per decision it replaced in the flights
+    taught = sum(d["reason"] == "teacher_after_wrong_stop" for x in recs for d in x["decisions"])
+    if teacher:
+        assert rd["teacher"].get("teacher_steps", 0) == taught <= rd["teacher"].get("wrong_stops", 0)
+        for x in recs:  # a flight ends by a stop only where that stop is right (or the expert had no plan there)
+            if x["end_reason"] == "stop":
+                at = np.asarray(x["positions"][len(x["decisions"]) - 1])
+                assert np.linalg.norm(at - np.asarray(x["target"])) <= 10.0 or rd["teacher"].get("teacher_failed")
+    else:
+        assert "teacher" not in rd and taught == 0

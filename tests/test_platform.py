@@ -58,7 +58,8 @@ def test_every_job_composes(job):
     assert cfg.train.enabled == (job != "zero_shot")
     # the learner's levers differ from the full job in their lever only
     assert cfg.model.pretrain.enabled == (job != "full_random_init")
-    rounds = {"full_dagger": 1, "full_conv_dense_grounded_dagger": 1, "full_conv_dense_grounded_dagger2": 2}
+    rounds = {"full_dagger": 1, "full_conv_dense_grounded_dagger": 1, "full_conv_dense_grounded_dagger2": 2,
+              "full_conv_dense_grounded_dagger_teacher": 1}
     assert cfg.train.dagger_rounds == rounds.get(job, 0)
 
 
@@ -66,7 +67,8 @@ def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
     assert set(JOBS) == {"random", "fixed", "expert", "zero_shot", "full_random_init", "full_dagger", "full_lr1e-3",
                          "full_dense_base", "full_conv_dense", "full_conv_dense_lr1e-3", "full_conv_dense_grounded",
                          "full_grounded", "full_conv_dense_target", "full_conv_dense_dense",
-                         "full_conv_dense_grounded_dagger", "full_conv_dense_grounded_dagger2"}
+                         "full_conv_dense_grounded_dagger", "full_conv_dense_grounded_dagger2",
+                         "full_conv_dense_grounded_dagger_teacher"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -164,6 +166,15 @@ def test_learner_levers_and_embedded_ablation_studies():
         assert dag.model == grounded.model and dag.train.grounding == grounded.train.grounding
         assert dag.train.max_epochs + rounds * dag.train.dagger_epochs == grounded.train.max_epochs == 3
         assert dag.train.dagger_states_per_episode is None and dag.train.dagger_episodes == 128
+    # the teacher-step row is the one-round row with that switch alone
+    from omegaconf import OmegaConf
+
+    a, b = (OmegaConf.to_container(compose_train([f"job={j}"]), resolve=False) for j in
+            ("full_conv_dense_grounded_dagger_teacher", "full_conv_dense_grounded_dagger"))
+    assert a["train"].pop("dagger_teacher_stop") is True and b["train"].pop("dagger_teacher_stop") is False
+    assert a.pop("job_name") == "full_conv_dense_grounded_dagger_teacher" and b.pop("job_name")
+    a.pop("hydra", None), b.pop("hydra", None)
+    assert a == b
     # the committed study file of the ablation under that recipe is the command-line switch, key by key
     from omegaconf import OmegaConf
 

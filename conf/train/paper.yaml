@@ -30,3 +30,4 @@ dagger_episodes: 64  # train episodes flown per round (never the held-out valida
 dagger_states_per_episode: 8  # relabelled states per flown episode, spread evenly (null: all)
 dagger_epochs: 1  # passes over the aggregate per round (a fresh fit: own warmup + cosine)
 dagger_max_samples: null  # cap on the relabelled samples of all rounds together (null: none)
+dagger_teacher_stop: false  # true: a stop farther than eval.success_radius in a DAgger flight becomes the expert's next step

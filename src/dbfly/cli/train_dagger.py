@@ -78,8 +78,13 @@ def run_dagger(cfg: DictConfig, out: Path, policy, module, dm, settings, logger=
         ids = round_episode_ids(list(by_id), dm.val_episode_ids, settings.episodes, int(cfg.seed), r)
         if not ids:
             raise SystemExit("dbfly-train: no train episode outside the held-out validation slice to fly for DAgger")
+        flying = policy
+        if settings.teacher_stop:  # the learner flies on past a wrong stop (model/dagger_teacher.py)
+            from ..model.dagger_teacher import TeacherAfterWrongStop
+
+            flying = TeacherAfterWrongStop(policy, float(cfg.eval.success_radius), int(cfg.seed), r)
         t0 = time.perf_counter()
-        metrics, records = fly_round(cfg, policy, ids, rdir)
+        metrics, records = fly_round(cfg, flying, ids, rdir)
         t1 = time.perf_counter()
         rs = relabel_round(by_id, records, variant, cfg.deliberation.preset, overrides, seed=int(cfg.seed), round_=r,
                            states_per_episode=settings.states_per_episode, decimals=int(cfg.decimals))
@@ -98,6 +103,7 @@ def run_dagger(cfg: DictConfig, out: Path, policy, module, dm, settings, logger=
         rec = {"round": r, "episodes_flown": len(records), "SR": metrics.get("SR"), "SPL": metrics.get("SPL"),
                "end_reasons": dict(metrics.get("end_reasons") or {}),
                "decisions": metrics.get("decisions"),
+               **({"teacher": dict(flying.stats)} if flying is not policy else {}),
                **rs.report(), "aggregate_samples": len(dm.train_set), **fit,
                "seconds": {"fly": round(t1 - t0, 2), "relabel": round(t2 - t1, 2), "render": round(t3 - t2, 2),
                            "train": round(t4 - t3, 2)}}

@@ -43,6 +43,7 @@ class DaggerSettings:
     states_per_episode: int | None = 8  # relabelled states per flown episode (None: all)
     epochs: int = 1  # passes over the aggregate per round
     max_samples: int | None = None  # cap on the new samples of all rounds together
+    teacher_stop: bool = False  # a wrong stop in a DAgger flight becomes the expert's next step (dagger_teacher.py)
 
 
 def _int_setting(cfg: Mapping, key: str, default, minimum: int, nullable: bool = False):
@@ -62,7 +63,15 @@ def dagger_settings(train_cfg: Mapping) -> DaggerSettings:
                           states_per_episode=_int_setting(train_cfg, "dagger_states_per_episode", d.states_per_episode,
                                                           1, nullable=True),
                           epochs=_int_setting(train_cfg, "dagger_epochs", d.epochs, 1),
-                          max_samples=_int_setting(train_cfg, "dagger_max_samples", d.max_samples, 0, nullable=True))
+                          max_samples=_int_setting(train_cfg, "dagger_max_samples", d.max_samples, 0, nullable=True),
+                          teacher_stop=_bool_setting(train_cfg, "dagger_teacher_stop", d.teacher_stop))
+
+
+def _bool_setting(cfg: Mapping, key: str, default: bool) -> bool:
+    v = cfg.get(key, default)
+    if not isinstance(v, bool):
+        raise ValueError(f"train.{key} must be true or false, got {v!r}")
+    return v
 
 
 def round_episode_ids(ids: Sequence[str], held_out: Sequence[str], n: int, seed: int, round_: int) -> list[str]:

@@ -71,6 +71,8 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full_conv_dense_dense", "Conv + dense base, lr 1e-3, dense term only", "levers"),
         ("full_conv_dense_grounded_dagger", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round", "levers"),
         ("full_conv_dense_grounded_dagger2", "Conv + dense base, lr 1e-3, grounding terms, 2 DAgger rounds", "levers"),
+        ("full_conv_dense_grounded_dagger_teacher", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, "
+         "teacher step after a wrong stop", "levers"),
     ],
 }
 STUDY_TITLES = {
