@@ -397,10 +397,13 @@ def test_multirun_parent_is_created_with_the_default_paths(tmp_path):
     assert client.get_run(parent).info.run_name == "learner_levers"
 
 
-@pytest.mark.parametrize("how, status", [("raise", "FAILED"), ("sigterm", "KILLED"), ("ok", "FINISHED")])
+@pytest.mark.parametrize("how, status", [("raise", "FAILED"), ("sigterm", "KILLED"), ("ok", "FINISHED"),
+                                         ("child_sigterm", "FINISHED")])
 def test_a_stopped_sweep_does_not_leave_its_parent_running(tmp_path, how, status):
     """A Hydra app on the real dbfly-train config (its callback included) whose first job raises, or
-    whose process gets SIGTERM (pkill), or which ends normally: the parent run's final status."""
+    whose process gets SIGTERM (pkill), or which ends normally: the parent run's final status. Regression: a
+    forked child ended by SIGTERM (the prefetch pool's workers, Pool.terminate()) marked the parent KILLED
+    while the sweep went on; the parent must stay RUNNING until the sweep ends it FINISHED."""
     import os
     import signal
     import subprocess
@@ -419,13 +422,31 @@ def test_a_stopped_sweep_does_not_leave_its_parent_running(tmp_path, how, status
         "        raise RuntimeError('job failed')\n"
         "    if MODE == 'sigterm':\n"
         "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "    if MODE == 'child_sigterm':\n"
+        "        import time\n"
+        "        from dbfly.tracking import mlflow_log as ml\n"
+        "        from mlflow.tracking import MlflowClient\n"
+        "        from hydra.core.hydra_config import HydraConfig\n"
+        "        pid = os.fork()\n"
+        "        if pid == 0:\n"
+        "            time.sleep(60)\n"
+        "            os._exit(0)\n"
+        "        time.sleep(0.5)\n"
+        "        os.kill(pid, signal.SIGTERM)\n"
+        "        _, st = os.waitpid(pid, 0)\n"
+        "        assert os.WIFSIGNALED(st) and os.WTERMSIG(st) == signal.SIGTERM, st\n"
+        "        sweep = HydraConfig.get().sweep.dir\n"
+        "        uri = ml.tracking_uri(cfg.tracking.uri, cfg.tracking.log_dir)\n"
+        "        print('PARENT_DURING', MlflowClient(uri).get_run(ml.read_parent_marker(sweep)).info.status)\n"
         "main()\n")
     env = {k: v for k, v in os.environ.items() if k not in ("DBFLY_ROOT", "DBFLY_MLFLOW_PARENT_RUN_ID")}
     r = subprocess.run([sys.executable, str(app), how, "experiment=learner_levers", 'hydra.sweeper.rows=["job=random"]',
                         "hydra.sweeper.params.seed=1", "hydra.sweep.dir=sweep"], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=120)
-    expect_rc = {"raise": 1, "sigterm": -signal.SIGTERM, "ok": 0}[how]
+    expect_rc = {"raise": 1, "sigterm": -signal.SIGTERM, "ok": 0, "child_sigterm": 0}[how]
     assert r.returncode == expect_rc, r.stderr[-3000:]
+    if how == "child_sigterm":
+        assert "PARENT_DURING RUNNING" in r.stdout and "ended KILLED" not in r.stderr + r.stdout, r.stdout + r.stderr[-2000:]
     parent = ml.read_parent_marker(tmp_path / "sweep")
     client = MlflowClient(ml.tracking_uri(None, tmp_path / "outputs" / "logs"))
     assert client.get_run(parent).info.status == status

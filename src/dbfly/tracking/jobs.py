@@ -110,15 +110,23 @@ class SweepCallback(_HydraCallback):
         import os
         import signal
 
+        # a forked child (a prefetch worker, which Pool.terminate() ends by SIGTERM) inherits the handler and the
+        # atexit hook: only the sweep's own process may end the parent run
+        self._pid = os.getpid()
         atexit.register(self._end, "FAILED")
         if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:  # never replace a handler someone else set
             def on_term(signum, frame):
-                self._end("KILLED")
+                if os.getpid() == self._pid:
+                    self._end("KILLED")
                 signal.signal(signal.SIGTERM, signal.SIG_DFL)
                 os.kill(os.getpid(), signal.SIGTERM)
             signal.signal(signal.SIGTERM, on_term)
 
     def _end(self, status: str) -> None:
+        import os
+
+        if getattr(self, "_pid", os.getpid()) != os.getpid():
+            return  # a forked child's exit: the sweep goes on in its own process
         parent, self._parent = getattr(self, "_parent", None), None
         if parent is None:
             return
