@@ -9,7 +9,7 @@ from dbfly.decision import Decision
 from dbfly.evaluation.records import RecordWriter
 from dbfly.evaluation.rollout import EvalSettings, RolloutEngine
 from dbfly.model.dagger import dagger_settings
-from dbfly.model.dagger_teacher import TeacherAfterWrongStop, teacher_waypoints, wrong_stop
+from dbfly.policy.dagger_teacher import TeacherAfterWrongStop, teacher_waypoints, wrong_stop
 from dbfly.sim.procedural import ProceduralSimulator
 
 HOVER = np.zeros((5, 3))

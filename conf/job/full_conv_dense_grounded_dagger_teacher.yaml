@@ -1,6 +1,6 @@
 # @package _global_
 # job=full_conv_dense_grounded_dagger with the teacher's step after a wrong stop in the DAgger flights
-# (train.dagger_teacher_stop, model/dagger_teacher.py): a stop decided farther than eval.success_radius from
+# (train.dagger_teacher_stop, policy/dagger_teacher.py): a stop decided farther than eval.success_radius from
 # the target becomes one step of the expert's plan from there, and the learner flies on.
 # Hypothesis, written before the run: under recipe=grounded_dagger most failed Test episodes never come within
 # 10 m, and most of those end by a stop 16-55 m away. A DAgger flight that stops there yields one relabelled

@@ -16,7 +16,7 @@ def _register_resolvers() -> None:
     from omegaconf import OmegaConf
 
     if not OmegaConf.has_resolver("dbfly_run_name"):
-        from .reevaluate import run_name
+        from .run_names import run_name
 
         OmegaConf.register_new_resolver("dbfly_run_name", lambda run, default: run_name(run, str(default)))
 

@@ -13,10 +13,11 @@ would no longer be the job that was trained. A study re-evaluates all its runs a
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
+
+from .run_names import run_name
 
 # what an override may change: where and how the closed loop runs, not what was trained
 EVAL_KEYS = ("data.root", "data.meta_dir", "data.split", "eval", "sim", "tracking", "paths", "threads", "run", "command")
@@ -85,11 +86,6 @@ def reevaluation_config(src: dict, cfg: DictConfig, keys, run_dir: Path, weights
 def eval_splits(src: dict, new: DictConfig, keys) -> str:
     """data.split when given on the command line, else the splits the job itself was evaluated on."""
     return str(new.data.split) if "data.split" in keys else str(src.get("train", {}).get("eval_splits") or "all")
-
-
-def run_name(run, default: str) -> str:
-    """A re-evaluation's run directory name: the job's own directory name without its sweep number."""
-    return re.sub(r"^\d+_", "", Path(str(run)).name) if run else default
 
 
 def reevaluate(cfg: DictConfig, out: Path, overrides) -> dict:

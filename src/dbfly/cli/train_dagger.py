@@ -79,8 +79,8 @@ def run_dagger(cfg: DictConfig, out: Path, policy, module, dm, settings, logger=
         if not ids:
             raise SystemExit("dbfly-train: no train episode outside the held-out validation slice to fly for DAgger")
         flying = policy
-        if settings.teacher_stop:  # the learner flies on past a wrong stop (model/dagger_teacher.py)
-            from ..model.dagger_teacher import TeacherAfterWrongStop
+        if settings.teacher_stop:  # the learner flies on past a wrong stop (policy/dagger_teacher.py)
+            from ..policy.dagger_teacher import TeacherAfterWrongStop
 
             flying = TeacherAfterWrongStop(policy, float(cfg.eval.success_radius), int(cfg.seed), r)
         t0 = time.perf_counter()

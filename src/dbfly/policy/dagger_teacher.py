@@ -18,9 +18,9 @@ import numpy as np
 
 from ..decision import Decision
 from ..geometry import world_to_body
-from ..policy.base import StepInput
+from .base import StepInput
 from ..sim.expert import ExpertPlanningError
-from .dagger import _scene_world, expert_continuation, state_rng
+from ..model.dagger import _scene_world, expert_continuation, state_rng
 
 K = 5  # waypoints per decision (PROTOCOL.md section 3)
 
