@@ -3,6 +3,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -70,7 +71,7 @@ def test_reevaluating_on_another_benchmark_equals_evaluating_the_exported_model(
 
     from dbfly.sim.benchmark import generate_benchmark
 
-    conf = yaml.safe_load(open(__import__("pathlib").Path(__file__).resolve().parents[1] / "conf/benchmark/small.yaml"))
+    conf = yaml.safe_load((Path(__file__).resolve().parents[1] / "conf" / "benchmark" / "small.yaml").read_text())
     conf.update(splits={"train": 2, "test": 4, "unobject": 3, "unscene": 3}, workers=1, seed=11)
     other = tmp_path / "other"
     generate_benchmark(conf, other)
@@ -117,3 +118,26 @@ def test_what_would_change_the_job_is_refused_by_name(trained, tiny_bench, tmp_p
     r = cli("eval", "reevaluate", f"+run={moved}", "tracking=none", f"hydra.run.dir={tmp_path / 'c'}")
     assert r.returncode != 0 and "exported weights are missing" in r.stderr
     assert not (tmp_path / "c" / "records").exists()  # refused before anything is flown
+
+
+def test_a_lora_job_is_reevaluated_from_its_adapter_on_its_base(tiny_bench, tmp_path):
+    """The real setting's path (Qwen3-VL + LoRA): the job exported adapter/, and the re-evaluation applies it to
+    the job's own base (model.path unchanged) and flies the job's records again."""
+    run = tmp_path / "0_full_seed42"
+    r = cli("train", "variant=full", "model.finetune=lora", f"data.root={tiny_bench}", "tracking=none",
+            f"paths.cache_dir={tmp_path / 'cache'}", "model.pretrain.enabled=false", "train.max_train_samples=8",
+            "+trainer.max_steps=2", "train.batch_size=4", "trainer.enable_progress_bar=false", "train.eval_splits=test",
+            "eval.max_steps=2", "eval.rerun=none", "eval.progress=false", "threads=1", f"hydra.run.dir={run}")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    assert (run / "adapter" / "adapter_config.json").is_file() and not (run / "model").exists()
+    r = cli("eval", "reevaluate", f"+run={run}", f"data.root={tiny_bench}", "tracking=none",
+            f"hydra.run.dir={tmp_path / 'again'}")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
+    cfg = json.loads((tmp_path / "again" / "config.json").read_text())
+    assert cfg["policy"]["adapter"] == str((run / "adapter").resolve())
+    assert cfg["model"]["path"] == json.loads((run / "config.json").read_text())["model"]["path"]
+    own, again = records(run), records(tmp_path / "again")
+    assert set(own) == set(again) and all(again[i]["positions"] == own[i]["positions"] for i in own)
+    (run / "adapter" / "adapter_config.json").unlink()
+    r = cli("eval", "reevaluate", f"+run={run}", "tracking=none", f"hydra.run.dir={tmp_path / 'gone'}")
+    assert r.returncode != 0 and f"no {(run / 'adapter' / 'adapter_config.json')}" in r.stderr

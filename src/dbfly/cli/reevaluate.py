@@ -47,10 +47,11 @@ def job_weights(d: Path, cfg: dict, summary: dict) -> str | None:
     """The weights a trained job exported (its own directory's model/ or adapter/); None for an untrained one."""
     if not summary.get("trained"):
         return None
-    kind = "adapter" if cfg.get("model", {}).get("finetune") == "lora" else "model"
+    kind, marker = ("adapter", "adapter_config.json") if cfg.get("model", {}).get("finetune") == "lora" else \
+        ("model", "config.json")
     w = d / kind
-    if not (w / "config.json").is_file() and not (w / "adapter_config.json").is_file():
-        raise ValueError(f"{d} is a trained job but its exported weights are missing: no {w}/config.json")
+    if not (w / marker).is_file():
+        raise ValueError(f"{d} is a trained job but its exported weights are missing: no {w / marker}")
     return str(w.resolve())
 
 

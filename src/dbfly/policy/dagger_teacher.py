@@ -18,12 +18,10 @@ import numpy as np
 
 from ..decision import Decision
 from ..geometry import world_to_body
+from ..vocab import N_WAYPOINTS
 from .base import StepInput
 from ..sim.expert import ExpertPlanningError
 from ..model.dagger import _scene_world, expert_continuation, state_rng
-
-K = 5  # waypoints per decision (PROTOCOL.md section 3)
-
 
 def wrong_stop(decision: Decision, position, target, success_radius: float) -> bool:
     """A stop that would fail: decided farther than the success radius from the target (eq. of SR)."""
@@ -32,9 +30,9 @@ def wrong_stop(decision: Decision, position, target, success_radius: float) -> b
 
 
 def teacher_waypoints(plan_positions: np.ndarray, position, orientation_xyzw) -> np.ndarray:
-    """The expert plan's next K poses in the body frame (its last pose repeated when the plan is shorter)."""
+    """The expert plan's next N_WAYPOINTS poses in the body frame (its last pose repeated when the plan is shorter)."""
     plan = np.asarray(plan_positions, float).reshape(-1, 3)
-    idx = np.minimum(np.arange(K), len(plan) - 1)
+    idx = np.minimum(np.arange(N_WAYPOINTS), len(plan) - 1)
     return world_to_body(plan[idx], np.asarray(position, float), np.asarray(orientation_xyzw, float))
 
 
