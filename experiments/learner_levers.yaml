@@ -4,7 +4,12 @@
 # base with one DAgger round, at lr 1e-3, and from bases pretrained with dense grounding
 # (linear patch embedding, or the conv patch stem), and that base fine-tuned with grounding terms
 # beside eq. 13 (train.grounding), with one or two DAgger rounds on top, and one round whose flights go
-# on past a wrong stop with the teacher's step (train.dagger_teacher_stop). One lever alone:
+# on past a wrong stop with the teacher's step (train.dagger_teacher_stop), and one with every budget doubled
+# (a point on the learning curve, ~22 min a job). The 4x-train-episodes row runs on its own benchmark, so apart:
+#   dbfly-data generate benchmark=small_wide data.root=outputs/wide/benchmark
+#   dbfly-train experiment=learner_levers 'hydra.sweeper.rows=["job=full_conv_dense_grounded_dagger_wide"]' \
+#     data.root=outputs/wide/benchmark
+# (its test splits are the small benchmark's, episode for episode, so dbfly-eval compare pairs them). One lever alone:
 # 'hydra.sweeper.rows=["job=full_conv_dense"]'. Jobs run one at a time (basic launcher, both
 # cores), so each job's time is its own. Run:
 #   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
@@ -21,6 +26,6 @@ hydra:
             job=full_conv_dense_lr1e-3, job=full_conv_dense_grounded,
             job=full_grounded, job=full_conv_dense_target, job=full_conv_dense_dense,
             job=full_conv_dense_grounded_dagger, job=full_conv_dense_grounded_dagger2,
-            job=full_conv_dense_grounded_dagger_teacher]
+            job=full_conv_dense_grounded_dagger_teacher, job=full_conv_dense_grounded_dagger_x2]
     params:
       seed: 42,1,2

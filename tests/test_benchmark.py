@@ -200,3 +200,20 @@ def test_corrupt_episode_named_or_skipped(bench, tmp_path):
     stats = json.loads((tmp_path / "b" / "label_stats.json").read_text())
     assert stats["test"]["episodes"] == SIZES["test"] - 1
     assert stats["test"]["load_report"]["skipped"]["bad_json"] == 1
+
+
+def test_a_larger_train_split_leaves_the_test_splits_episode_for_episode(bench, tmp_path):
+    # benchmark=small_wide's claim: growing the train split (4x) changes no test episode, so a job trained on it
+    # is evaluated on the small benchmark's test splits and dbfly-eval compare pairs the two
+    wide = tmp_path / "wide"
+    dbfly_data("generate", "benchmark=small_wide", f"data.root={wide}", "benchmark.splits={train:" + str(4 * SIZES["train"])
+               + ",test:6,unobject:6,unscene:6}", "benchmark.workers=2", f"hydra.run.dir={wide}/_run")
+    assert len(load_episodes(wide, "train")) == 4 * SIZES["train"]
+    small_meta, wide_meta = (json.loads((r / "meta" / "instruction.json").read_text()) for r in (bench, wide))
+    for split in ("test", "unobject", "unscene"):
+        a, b = load_episodes(bench, split), load_episodes(wide, split)
+        assert [e.id for e in a] == [e.id for e in b] and len(a) == SIZES[split]
+        for ea, eb in zip(a, b):
+            for f in ("mark.json", "merged_data.json", "scene.json"):
+                assert (Path(ea.root) / f).read_bytes() == (Path(eb.root) / f).read_bytes(), (split, ea.id, f)
+            assert small_meta[ea.id] == wide_meta[eb.id]

@@ -1,5 +1,6 @@
 """The experiment platform: every study and variant composes; the demo's path (a multirun with
 an MLflow parent run and nested job runs, then the report) end to end in the smoke setting."""
+import copy
 import json
 import subprocess
 import sys
@@ -59,7 +60,8 @@ def test_every_job_composes(job):
     # the learner's levers differ from the full job in their lever only
     assert cfg.model.pretrain.enabled == (job != "full_random_init")
     rounds = {"full_dagger": 1, "full_conv_dense_grounded_dagger": 1, "full_conv_dense_grounded_dagger2": 2,
-              "full_conv_dense_grounded_dagger_teacher": 1}
+              "full_conv_dense_grounded_dagger_teacher": 1, "full_conv_dense_grounded_dagger_wide": 1,
+              "full_conv_dense_grounded_dagger_x2": 1}
     assert cfg.train.dagger_rounds == rounds.get(job, 0)
 
 
@@ -68,7 +70,8 @@ def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
                          "full_dense_base", "full_conv_dense", "full_conv_dense_lr1e-3", "full_conv_dense_grounded",
                          "full_grounded", "full_conv_dense_target", "full_conv_dense_dense",
                          "full_conv_dense_grounded_dagger", "full_conv_dense_grounded_dagger2",
-                         "full_conv_dense_grounded_dagger_teacher"}
+                         "full_conv_dense_grounded_dagger_teacher", "full_conv_dense_grounded_dagger_wide",
+                         "full_conv_dense_grounded_dagger_x2"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -131,7 +134,8 @@ def test_learner_levers_and_embedded_ablation_studies():
     from dbfly.report.tables import STUDIES
 
     cfg = compose_train(["experiment=learner_levers"])
-    assert set(study_rows(cfg)) == {k for k, *_ in STUDIES["learner_levers"]}
+    # every lever row but the 4x-train-episodes one, which runs apart on its own benchmark (benchmark=small_wide)
+    assert set(study_rows(cfg)) == {k for k, *_ in STUDIES["learner_levers"]} - {"full_conv_dense_grounded_dagger_wide"}
     assert str(cfg.hydra.sweeper.params["seed"]).split(",") == ["42", "1", "2"]
     conv = compose_train(["job=full_conv_dense"])  # the lever reaches the base's settings, the recipe stays
     assert conv.model.size.patch_stem == "conv" and conv.model.size.patch_init == "random"
@@ -175,6 +179,18 @@ def test_learner_levers_and_embedded_ablation_studies():
     assert a.pop("job_name") == "full_conv_dense_grounded_dagger_teacher" and b.pop("job_name")
     a.pop("hydra", None), b.pop("hydra", None)
     assert a == b
+    # the data rows: the one-round row with its train split (4x episodes) or its budgets (2x) alone
+    one = OmegaConf.to_container(compose_train(["job=full_conv_dense_grounded_dagger"]), resolve=False)
+    for job, changed in (("full_conv_dense_grounded_dagger_wide", {("data", "expect_train_episodes"): 1600}),
+                         ("full_conv_dense_grounded_dagger_x2", {("train", "max_train_samples"): 16000,
+                                                                  ("train", "dagger_episodes"): 256})):
+        row, base = OmegaConf.to_container(compose_train([f"job={job}"]), resolve=False), copy.deepcopy(one)
+        for (group, key), value in changed.items():
+            assert row[group].pop(key) == value != base[group].pop(key), (job, key)
+        assert row.pop("job_name") == job
+        for c in (row, base):
+            c.pop("hydra", None), c.pop("job_name", None)
+        assert row == base, job
     # the committed study file of the ablation under that recipe is the command-line switch, key by key
     from omegaconf import OmegaConf
 

@@ -388,3 +388,32 @@ def test_input_pipeline_bench_reports_each_path(tiny_bench, tiny_dir, monkeypatc
               "later_epoch_ms_per_sample"):
         assert r[k] > 0, k
     assert r["later_vs_first"] == pytest.approx(r["later_epoch_ms_per_sample"] / r["first_epoch_ms_per_sample"])
+
+
+def test_expected_train_size_is_checked_before_any_label_is_built(tiny_bench, tiny_dir):
+    # data.expect_train_episodes: a job measured on one benchmark (job=..._wide) refuses another's train split
+    n = len(load_episodes(tiny_bench, "train"))
+    _, proc = fresh(tiny_dir)
+
+    def dm(expected):
+        return DBFlyDataModule(str(tiny_bench), get_variant("full"), proc, proc.tokenizer.pad_token_id, 64,
+                               val_fraction=0.0, max_train_samples=4, expect_train_episodes=expected)
+
+    ok = dm(n)
+    ok.setup("fit")
+    assert len({s.episode_id for s in ok.sample_set.samples}) == n
+    bad = dm(n + 1)
+    with pytest.raises(ValueError, match=rf"data.expect_train_episodes={n + 1} but the train split of .* has {n} "):
+        bad.setup("fit")
+    assert not hasattr(bad, "sample_set")  # refused before labelling
+
+
+def test_dbfly_train_refuses_a_train_split_of_another_size(tiny_bench, tmp_path):
+    n = len(load_episodes(tiny_bench, "train"))
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}", "tracking=none",
+                        f"paths.cache_dir={tmp_path / 'cache'}", "model.pretrain.enabled=false",
+                        f"data.expect_train_episodes={4 * n}", f"hydra.run.dir={tmp_path / 'run'}"],
+                       capture_output=True, text=True)
+    assert r.returncode != 0
+    assert f"data.expect_train_episodes={4 * n} but the train split of {tiny_bench} has {n} episodes" in r.stdout + r.stderr
+    assert not (tmp_path / "run" / "checkpoints").exists() and not (tmp_path / "run" / "model").exists()

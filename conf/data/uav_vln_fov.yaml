@@ -4,6 +4,7 @@ root: ${paths.data_dir}/UAV-VLN-FOV
 split: train  # train | test | unobject | unscene | all (the three test splits), or a comma list
 meta_dir: null
 skip_invalid: false
+expect_train_episodes: null  # a job measured on one benchmark's train split names its size: any other is refused
 # the rebalancing draw (paper section 5.1: seed 42), the held-out validation slice and any sample cap:
 # fixed across training seeds, so a multi-seed study varies the training, not the data
 sampling_seed: 42

@@ -177,6 +177,13 @@ def split_by_episode(sample_set: SampleSet, val_fraction: float, seed: int) -> S
     return SplitPlan(train, val)
 
 
+def check_train_size(loaded: int, expected: int | None, data_root) -> None:
+    """A job measured on one benchmark's train split (data.expect_train_episodes) refuses any other."""
+    if expected is not None and loaded != int(expected):
+        raise ValueError(f"data.expect_train_episodes={int(expected)} but the train split of {data_root} has "
+                         f"{loaded} episodes: this job is measured on another benchmark (see its job config)")
+
+
 class DBFlyDataModule(L.LightningDataModule):
     def __init__(self, data_root: str, variant: Variant, processor, pad_token_id: int, image_size: int,
                  preset: str = "paper", overrides: dict | None = None, seed: int = 42, batch_size: int = 1,
@@ -184,8 +191,9 @@ class DBFlyDataModule(L.LightningDataModule):
                  num_workers: int = 0, skip_invalid: bool = False, meta_dir=None, max_length: int | None = None,
                  decimals: int = 4, prefetch_workers: int = 0,
                  max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M, sampling_seed: int | None = None,
-                 grounding_block: int = 0):
+                 grounding_block: int = 0, expect_train_episodes: int | None = None):
         super().__init__()
+        self.expect_train_episodes = expect_train_episodes  # data.expect_train_episodes: None = any train split
         self.grounding_block = int(grounding_block)  # > 0: examples carry grounding labels (train.grounding)
         # seed: the training's (shuffle order); sampling_seed: the data's (rebalancing, validation slice,
         # caps), the same across training seeds (data.sampling_seed); None: the training seed
@@ -205,6 +213,7 @@ class DBFlyDataModule(L.LightningDataModule):
         k = self.kw
         eps = load_episodes(k["data_root"], "train", skip_invalid=k["skip_invalid"], meta_dir=k["meta_dir"],
                             max_target_match_m=k["max_target_match_m"])
+        check_train_size(len(eps), self.expect_train_episodes, k["data_root"])
         ss = build_samples(eps, self.variant, k["preset"], k["overrides"], seed=k["sampling_seed"], decimals=k["decimals"])
         plan = split_by_episode(ss, self.val_fraction, k["sampling_seed"])
         rng = np.random.default_rng(k["sampling_seed"])

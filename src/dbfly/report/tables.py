@@ -73,6 +73,10 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full_conv_dense_grounded_dagger2", "Conv + dense base, lr 1e-3, grounding terms, 2 DAgger rounds", "levers"),
         ("full_conv_dense_grounded_dagger_teacher", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, "
          "teacher step after a wrong stop", "levers"),
+        ("full_conv_dense_grounded_dagger_wide", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, "
+         "4x train episodes", "levers"),
+        ("full_conv_dense_grounded_dagger_x2", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, "
+         "2x samples and flights", "levers"),
     ],
 }
 STUDY_TITLES = {
