@@ -187,9 +187,8 @@ def test_learner_levers_and_embedded_ablation_studies():
         row, base = OmegaConf.to_container(compose_train([f"job={job}"]), resolve=False), copy.deepcopy(one)
         for (group, key), value in changed.items():
             assert row[group].pop(key) == value != base[group].pop(key), (job, key)
-        assert row.pop("job_name") == job
-        for c in (row, base):
-            c.pop("hydra", None), c.pop("job_name", None)
+        assert row.pop("job_name") == job and base.pop("job_name") == "full_conv_dense_grounded_dagger"
+        row.pop("hydra", None), base.pop("hydra", None)
         assert row == base, job
     # the committed study file of the ablation under that recipe is the command-line switch, key by key
     from omegaconf import OmegaConf

@@ -18,10 +18,11 @@ import numpy as np
 
 from ..decision import Decision
 from ..geometry import world_to_body
+from ..model.dagger import _scene_world, expert_continuation, state_rng
+from ..sim.expert import ExpertPlanningError
 from ..vocab import N_WAYPOINTS
 from .base import StepInput
-from ..sim.expert import ExpertPlanningError
-from ..model.dagger import _scene_world, expert_continuation, state_rng
+
 
 def wrong_stop(decision: Decision, position, target, success_radius: float) -> bool:
     """A stop that would fail: decided farther than the success radius from the target (eq. of SR)."""
