@@ -6,6 +6,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 DEMO_DIR ?= outputs/demo
 DEMO_EXPERIMENT ?= demo
+# the recipe experiments/demo.yaml pins: its base is built up front
+DEMO_RECIPE ?= plain
 BENCH := $(DEMO_DIR)/benchmark
 LOG_DIR := $(DEMO_DIR)/logs
 REPORT_DIR ?= reports/demo
@@ -24,7 +26,7 @@ demo: setup
 	$(VENV)/bin/dbfly-data generate benchmark=small data.root=$(BENCH) hydra.run.dir=$(DEMO_DIR)/generate
 	$(VENV)/bin/dbfly-data stats data.root=$(BENCH) hydra.run.dir=$(DEMO_DIR)/stats
 	$(VENV)/bin/dbfly-data preview data.root=$(BENCH) preview.split=test hydra.run.dir=$(DEMO_DIR)/preview
-	$(VENV)/bin/dbfly-train pretrain hydra.run.dir=$(DEMO_DIR)/pretrain
+	$(VENV)/bin/dbfly-train pretrain recipe=$(DEMO_RECIPE) hydra.run.dir=$(DEMO_DIR)/pretrain
 	rm -rf $(DEMO_DIR)/sweep
 	$(VENV)/bin/dbfly-train experiment=$(DEMO_EXPERIMENT) data.root=$(BENCH) paths.log_dir=$(LOG_DIR) \
 	  hydra.sweep.dir=$(DEMO_DIR)/sweep

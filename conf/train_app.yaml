@@ -7,7 +7,9 @@ defaults:
   - model: tiny
   - tracking: mlflow
   - _self_
-  - recipe: null  # recipe=grounded: the embedded learner's best measured recipe for every row (conf/recipe)
+  # the model's default recipe, conf/recipe/<model>.yaml where it exists (tiny: grounded_dagger; a real checkpoint
+  # has none); recipe=NAME picks another for every row of a study, recipe=plain the model's training config alone
+  - optional recipe: ${model}
   - job: null  # a baseline or a lever of the full variant (conf/job); a variant row is variant=NAME
   - experiment: null  # a named study from experiments/ (conf/experiment links there)
 

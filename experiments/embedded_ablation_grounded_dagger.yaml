@@ -4,6 +4,7 @@
 # recipe (issue 12): every trained row from the conv + dense base, with the grounding terms and one DAgger
 # round on its own flights; nothing tuned per variant. The same as
 #   dbfly-train experiment=embedded_ablation recipe=grounded_dagger
+# and, since that recipe became the tiny model's default (2026-12-17), as experiment=embedded_ablation itself.
 # Run in the sixth session of 2026-12-16 on the small benchmark (50 episodes per test split):
 #   dbfly-train experiment=embedded_ablation_grounded_dagger data.root=outputs/demo/benchmark hydra.sweep.dir=<sweep>
 #   dbfly-report report.sweep_dir=<sweep> report.out_dir=reports/embedded_ablation_grounded_dagger

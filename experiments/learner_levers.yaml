@@ -1,6 +1,6 @@
 # @package _global_
 # The embedded learner's levers side by side over seeds (issue 12): the full variant fine-tuned
-# from the random-init tiny model, from the pretrained base (the default), from the pretrained
+# from the random-init tiny model, from the pretrained base (recipe=plain), from the pretrained
 # base with one DAgger round, at lr 1e-3, and from bases pretrained with dense grounding
 # (linear patch embedding, or the conv patch stem), and that base fine-tuned with grounding terms
 # beside eq. 13 (train.grounding), with one or two DAgger rounds on top, and one round whose flights go
@@ -18,6 +18,8 @@
 # A variant under a lever's recipe: 'hydra.sweeper.rows=["variant=wo_smdc"]' recipe=grounded_dagger
 defaults:
   - override /hydra/sweeper: dbfly_rows
+  - override /recipe: plain  # the levers were measured against recipe=plain (the tiny default until 2026-12-17);
+                            # its variant=full row is that default, and each job pins it too
 study: learner_levers
 hydra:
   mode: MULTIRUN

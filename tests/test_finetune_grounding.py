@@ -171,7 +171,7 @@ def test_dense_heads_keep_only_the_latest_forward(model_and_batch):
 def test_dbfly_train_with_grounding_logs_both_terms_and_exports_a_plain_model(tiny_bench, tmp_path):
     from safetensors.numpy import load_file
 
-    base = [sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}", "tracking=none",
+    base = [sys.executable, "-m", "dbfly.cli.train", "variant=full", "recipe=plain", f"data.root={tiny_bench}", "tracking=none",
             f"paths.cache_dir={tmp_path / 'cache'}", "model.pretrain.enabled=false", "model.image_size=64",
             "train.max_train_samples=8", "+trainer.max_steps=2", "train.batch_size=4", "trainer.log_every_n_steps=1",
             "train.eval_after=false", "trainer.enable_progress_bar=false", "train.prefetch_workers=1"]

@@ -99,8 +99,10 @@ def test_each_app_has_only_its_own_keys():
     assert not others & set(train) and not others & set(evaluate)
     assert {"format", "stats", "preview", "benchmark"} <= set(data) and "bench" not in data
     assert "bench" in bench and not {"format", "stats", "preview", "benchmark", "train", "model"} & set(bench)
-    # model=tiny selects its recipe (train=tiny: the paper's with a CPU-sized schedule), other models the paper's
-    assert train.train.lr == 3.0e-3 and train.train.weight_decay == 0.0
+    # model=tiny selects its training config (train=tiny: the paper's with a CPU-sized schedule) and its default
+    # recipe (grounded_dagger, at lr 1e-3); recipe=plain is that config alone; other models train by the paper's
+    assert train.train.lr == 1.0e-3 and train.recipe_name == "grounded_dagger" and train.train.weight_decay == 0.0
+    assert compose_train(["recipe=plain"]).train.lr == 3.0e-3
     assert compose_train(["model=qwen3vl_8b", "model.path=/ckpt"]).train.lr == 1.0e-4
 
 
@@ -140,7 +142,8 @@ def test_learner_levers_and_embedded_ablation_studies():
     conv = compose_train(["job=full_conv_dense"])  # the lever reaches the base's settings, the recipe stays
     assert conv.model.size.patch_stem == "conv" and conv.model.size.patch_init == "random"
     assert conv.model.pretrain.dense_weight == 1.0 and conv.variant.name == "full"
-    assert conv.train == compose_train([]).train and compose_train([]).model.pretrain.dense_weight == 0.0
+    plain = compose_train(["recipe=plain"])
+    assert conv.train == plain.train and plain.model.pretrain.dense_weight == 0.0
     grounded = compose_train(["job=full_conv_dense_grounded"])  # its lever is the fine-tuning's grounding terms
     assert dict(grounded.train.grounding) == {"dense_weight": 1.0, "target_weight": 1.0} and grounded.train.lr == 1e-3
     assert grounded.model == compose_train(["job=full_conv_dense_lr1e-3"]).model  # the same base
@@ -158,12 +161,12 @@ def test_learner_levers_and_embedded_ablation_studies():
         keys = ("lr", "grounding", "max_epochs", "dagger_rounds", "dagger_episodes", "dagger_states_per_episode",
                 "dagger_epochs")
         assert all(rec.train[k] == dag.train[k] for k in keys), [k for k in keys if rec.train[k] != dag.train[k]]
-    assert "recipe_name" not in compose_train([])
+    assert "recipe_name" not in compose_train(["model=qwen3vl_8b"])  # a real checkpoint has no recipe of its own
     for job, terms in (("full_conv_dense_target", (0.0, 1.0)), ("full_conv_dense_dense", (1.0, 0.0))):  # its halves
         half = compose_train([f"job={job}"])
         assert (half.train.grounding.dense_weight, half.train.grounding.target_weight) == terms
         assert half.model == grounded.model and half.train.lr == grounded.train.lr
-    assert dict(compose_train([]).train.grounding) == {"dense_weight": 0.0, "target_weight": 0.0}  # off by default
+    assert dict(plain.train.grounding) == {"dense_weight": 0.0, "target_weight": 0.0}  # off without a recipe
     # the DAgger rows: the grounded row with expert passes traded for rounds, three passes in all
     for job, rounds in (("full_conv_dense_grounded_dagger", 1), ("full_conv_dense_grounded_dagger2", 2)):
         dag = compose_train([f"job={job}"])
@@ -277,6 +280,82 @@ def test_demo_smoke_sweep_tracks_and_reports(tiny_bench, tmp_path):
 
     arts = [a.path for a in MlflowClient(tracking_uri(None, logs)).list_artifacts(parent, "report")]
     assert any("table3_ablation" in a for a in arts)
+
+
+def _plain_config(cfg) -> dict:
+    from omegaconf import OmegaConf
+
+    c = OmegaConf.to_container(cfg, resolve=False)
+    c.pop("hydra", None)
+    return c
+
+
+def test_the_tiny_default_is_the_measured_dagger_row():
+    """The tiny model's default recipe is job=full_conv_dense_grounded_dagger's settings, key by key (the row
+    measured over 3 seeds in reports/benchmarks/issue12_learner.md), whichever way it is asked for."""
+    default, row = _plain_config(compose_train([])), _plain_config(compose_train(["job=full_conv_dense_grounded_dagger"]))
+    assert default.pop("recipe_name") == "grounded_dagger" and row.pop("recipe_name") == "plain"
+    assert default.pop("job_name") == "${variant.name}" and row.pop("job_name") == "full_conv_dense_grounded_dagger"
+    assert default.pop("recipe_model") == "tiny" and "recipe_model" not in row  # dbfly-train refuses it for a real model
+    assert default == row
+    assert compose_train([]).hydra.runtime.choices.recipe == "tiny"  # selected by the model's name
+    explicit = _plain_config(compose_train(["recipe=grounded_dagger"]))
+    assert explicit == {**default, "recipe_name": "grounded_dagger", "job_name": "${variant.name}", "recipe_model": "tiny"}
+    # the conv + dense base, the grounding terms, one DAgger round in three passes
+    cfg = compose_train(["variant=wo_cvs"])
+    assert (cfg.model.size.patch_stem, cfg.model.pretrain.dense_weight, cfg.train.lr) == ("conv", 1.0, 1e-3)
+    assert (cfg.train.max_epochs, cfg.train.dagger_rounds, cfg.train.dagger_epochs) == (2, 1, 1)
+    assert cfg.variant.name == "wo_cvs"  # every row of a study the same way
+
+
+def test_recipe_plain_is_the_tiny_training_config_alone():
+    """recipe=plain: conf/train/tiny.yaml's recipe on the linear-patch base, nothing of grounded_dagger (the
+    values written in that file and in conf/model/tiny.yaml, read independently here)."""
+    from omegaconf import OmegaConf
+
+    tiny_train, tiny_model = OmegaConf.load(CONF / "train" / "tiny.yaml"), OmegaConf.load(CONF / "model" / "tiny.yaml")
+    plain = compose_train(["recipe=plain"])
+    assert plain.recipe_name == "plain"
+    for key in ("lr", "batch_size", "max_epochs", "max_train_samples", "decision_weight"):
+        assert plain.train[key] == tiny_train[key], key
+    assert plain.train.dagger_rounds == 0 and plain.train.grounding.dense_weight == plain.train.grounding.target_weight == 0
+    assert OmegaConf.to_container(plain.model.size) == OmegaConf.to_container(tiny_model.size)  # no patch stem
+    assert plain.model.pretrain.dense_weight == tiny_model.pretrain.dense_weight == 0.0
+    # a real checkpoint: no recipe of its own, the paper's training config
+    real = compose_train(["model=qwen3vl_8b"])
+    assert "recipe_name" not in real and real.train.dagger_rounds == 0 and real.train.lr == 1e-4
+
+
+@pytest.mark.parametrize("job", [j for j in JOBS if j.startswith("full_")])
+def test_each_lever_keeps_the_recipe_it_was_measured_under(job):
+    """Every lever job was measured against recipe=plain (the default until 2026-12-17): it pins it, so a
+    lever row means what its report says whatever the default is. A baseline row follows the study's recipe."""
+    assert compose_train([f"job={job}"]).recipe_name == "plain"
+    assert compose_train([f"job={job}", "variant=full"]).recipe_name == "plain"
+
+
+def test_baselines_follow_the_rows_recipe_and_studies_pin_theirs():
+    for job in ("random", "fixed", "expert", "zero_shot"):
+        assert compose_train([f"job={job}"]).recipe_name == "grounded_dagger"
+        assert compose_train([f"job={job}", "recipe=plain"]).recipe_name == "plain"
+    assert compose_train(["experiment=embedded_ablation"]).recipe_name == "grounded_dagger"  # the default recipe
+    levers = compose_train(["experiment=learner_levers"])
+    assert levers.recipe_name == "plain" and levers.train.lr == 3e-3  # its variant=full row: the old default
+    assert compose_train(["experiment=learner_levers", "recipe=grounded_dagger"]).recipe_name == "grounded_dagger"
+
+
+def test_make_demo_builds_the_base_of_the_demos_recipe():
+    """The Makefile's pretrain step builds the base up front so the parallel jobs find it: it must be the base of
+    the recipe experiments/demo.yaml pins (else every trained row would build its own, racing)."""
+    import re
+
+    make = (ROOT / "Makefile").read_text()
+    recipe = re.search(r"^DEMO_RECIPE \?= (\S+)$", make, re.M).group(1)
+    assert "dbfly-train pretrain recipe=$(DEMO_RECIPE)" in make
+    demo = compose_train(["experiment=demo"])
+    assert demo.recipe_name == recipe == "plain"
+    pre = compose_train([f"recipe={recipe}"])
+    assert demo.model == pre.model  # the same base settings, so the same cached base (its hash)
 
 
 def test_the_grounded_recipe_is_refused_for_a_real_model():

@@ -39,7 +39,7 @@ def trained(tiny_bench, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("reeval")
     common = [f"data.root={tiny_bench}", "tracking=none", f"paths.cache_dir={tmp / 'cache'}", "train.eval_splits=test",
               "eval.max_steps=2", "eval.rerun=none", "eval.progress=false", "threads=1"]
-    r = cli("train", "variant=full", *common, "model.pretrain.enabled=false", "train.max_train_samples=16",
+    r = cli("train", "variant=full", "recipe=plain", *common, "model.pretrain.enabled=false", "train.max_train_samples=16",
             "+trainer.max_steps=3", "train.batch_size=4", "trainer.enable_progress_bar=false", "seed=7",
             f"hydra.run.dir={tmp / '3_full_seed7'}")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
@@ -124,7 +124,7 @@ def test_a_lora_job_is_reevaluated_from_its_adapter_on_its_base(tiny_bench, tmp_
     """The real setting's path (Qwen3-VL + LoRA): the job exported adapter/, and the re-evaluation applies it to
     the job's own base (model.path unchanged) and flies the job's records again."""
     run = tmp_path / "0_full_seed42"
-    r = cli("train", "variant=full", "model.finetune=lora", f"data.root={tiny_bench}", "tracking=none",
+    r = cli("train", "variant=full", "recipe=plain", "model.finetune=lora", f"data.root={tiny_bench}", "tracking=none",
             f"paths.cache_dir={tmp_path / 'cache'}", "model.pretrain.enabled=false", "train.max_train_samples=8",
             "+trainer.max_steps=2", "train.batch_size=4", "trainer.enable_progress_bar=false", "train.eval_splits=test",
             "eval.max_steps=2", "eval.rerun=none", "eval.progress=false", "threads=1", f"hydra.run.dir={run}")

@@ -19,7 +19,7 @@ FIXED = {"model.lora.r": 8, "deliberation.overrides.eps_m": 0.5, "deliberation.o
 def dbfly_train(*args):
     env = {k: v for k, v in os.environ.items()
            if not k.startswith("DBFLY_OPTUNA_") and k not in ("SLURM_NTASKS", "LOCAL_RANK", "TORCHELASTIC_RUN_ID")}
-    return subprocess.run([sys.executable, "-m", "dbfly.cli.train", "tracking=none", "eval.progress=false",
+    return subprocess.run([sys.executable, "-m", "dbfly.cli.train", "tracking=none", "eval.progress=false", "recipe=plain",
                            "trainer.enable_progress_bar=false", "model.pretrain.enabled=false", *args],
                           capture_output=True, text=True, env=env, timeout=600)
 

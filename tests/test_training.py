@@ -264,8 +264,8 @@ def test_training_and_policy_prompts_are_identical(tiny_bench, tiny_dir):
 
 
 def test_dbfly_train_cli_end_to_end(tiny_bench, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}", "tracking=none",
-                        f"paths.cache_dir={tmp_path / 'cache'}", "model.pretrain.enabled=false",
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", "recipe=plain", f"data.root={tiny_bench}",
+                        "tracking=none", f"paths.cache_dir={tmp_path / 'cache'}", "model.pretrain.enabled=false",
                         "train.max_train_samples=16", "+trainer.max_steps=3",
                         "train.batch_size=4", "trainer.log_every_n_steps=1", "train.eval_splits=test", "eval.max_steps=2",
                         "eval.rerun=first:1",
@@ -292,7 +292,7 @@ def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
     """LoRA training exports an adapter; merge-and-save gives a checkpoint that evaluates with
     deliberation=release and the release prompts, like a released DBFly-style checkpoint."""
     cache = tmp_path / "cache"
-    base = [f"data.root={tiny_bench}", f"paths.cache_dir={cache}", "eval.progress=false", "tracking=none",
+    base = [f"data.root={tiny_bench}", f"paths.cache_dir={cache}", "eval.progress=false", "tracking=none", "recipe=plain",
             "trainer.enable_progress_bar=false", "model.pretrain.enabled=false"]
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", *base, "model.finetune=lora", "train.max_train_samples=8",
                         "+trainer.max_steps=2", "train.batch_size=4", "train.eval_after=false",

@@ -4,6 +4,7 @@
 # runs over the aggregate (3 passes in all, as the default's 3).
 defaults:
   - override /variant: full
+  - override /recipe: plain  # a lever measured against recipe=plain (the default until 2026-12-17)
 train:
   max_epochs: 2
   dagger_rounds: 1

@@ -4,6 +4,7 @@
 # render masks; issue 12). The base is its own hash, built once; fine-tuning is the default recipe.
 defaults:
   - override /variant: full
+  - override /recipe: plain  # a lever measured against recipe=plain (the default until 2026-12-17)
 model:
   pretrain:
     dense_weight: 1.0

@@ -3,6 +3,7 @@
 # pretraining lever's control.
 defaults:
   - override /variant: full
+  - override /recipe: plain  # a lever measured against recipe=plain (the default until 2026-12-17)
 model:
   pretrain:
     enabled: false

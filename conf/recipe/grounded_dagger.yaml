@@ -7,7 +7,7 @@
 # recipe=grounded (p 0.033), +10.9 pp against the default (p 2e-8); the direction is read from the views
 # where the prompt's prior is wrong in 19-39 % of Test decisions, against 4-6 % without DAgger
 # (reports/benchmarks/issue12_learner.md). Departs from the paper three times (the stem, the auxiliary terms,
-# DAgger), so it is not the default.
+# DAgger); it is the tiny model's default recipe since 2026-12-17 (conf/recipe/tiny.yaml), never a real model's.
 defaults:
   - grounded
   - _self_
