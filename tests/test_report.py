@@ -71,7 +71,7 @@ def test_paper_results_and_study_rows():
 def test_learner_levers_study_has_no_paper_cells():
     jobs = _jobs() + [{"key": "full_random_init", "seed": 0, "metrics": {"test": _split(4.0)}}]
     t = study_table("learner_levers", aggregate(jobs), load_paper_results())
-    assert list(t.index) == ["Random-init tiny model", "Pretrained tiny base (default)", "Pretrained base + 1 DAgger round",
+    assert list(t.index) == ["Random-init tiny model", "Pretrained tiny base (recipe=plain)", "Pretrained base + 1 DAgger round",
                              "Pretrained base, fine-tuned at lr 1e-3", "Base pretrained with dense grounding",
                              "Conv patch stem + dense grounding base", "Conv patch stem + dense grounding base, lr 1e-3",
                              "Conv + dense base, lr 1e-3, grounding terms in fine-tuning",
@@ -83,7 +83,7 @@ def test_learner_levers_study_has_no_paper_cells():
                              "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, 4x train episodes",
                              "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, 2x samples and flights"]
     assert t.loc["Random-init tiny model", ("test", "SR", "ours")] == 4.0
-    assert t.loc["Pretrained tiny base (default)", ("test", "SR", "ours")] == pytest.approx(50.0)
+    assert t.loc["Pretrained tiny base (recipe=plain)", ("test", "SR", "ours")] == pytest.approx(50.0)
     assert t.loc[:, (slice(None), slice(None), "paper")].isna().all().all()
     md = to_markdown(t, "learner_levers")
     assert "No paper counterpart" in md and "(paper)" not in md and "(ours)" not in md

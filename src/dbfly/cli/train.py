@@ -1,6 +1,7 @@
 """`dbfly-train`: fine-tune a variant, then evaluate it closed-loop on the test splits.
 
-    dbfly-train variant=full data.root=DIR                      # tiny model on CPU
+    dbfly-train variant=full data.root=DIR                      # tiny model on CPU (its default recipe: grounded_dagger)
+    dbfly-train variant=full recipe=plain data.root=DIR         # the tiny model's training config alone
     dbfly-train variant=wo_corr model=qwen3vl_8b model.path=CKPT trainer=gpu data=uav_vln_fov data.root=DATA
     dbfly-train merge model=qwen3vl_8b model.path=CKPT +adapter=RUN/adapter +out=MERGED
     dbfly-train pretrain                                        # build the tiny model's pretrained base once

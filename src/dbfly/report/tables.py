@@ -59,7 +59,7 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
     # the embedded learner's levers (issue 12): no paper counterpart, the paper cells stay empty
     "learner_levers": [
         ("full_random_init", "Random-init tiny model", "levers"),
-        ("full", "Pretrained tiny base (default)", "levers"),
+        ("full", "Pretrained tiny base (recipe=plain)", "levers"),
         ("full_dagger", "Pretrained base + 1 DAgger round", "levers"),
         ("full_lr1e-3", "Pretrained base, fine-tuned at lr 1e-3", "levers"),
         ("full_dense_base", "Base pretrained with dense grounding", "levers"),
