@@ -2,7 +2,7 @@
 # The full variant fine-tuned from a base with the conv patch stem (dbfly.model.patch_stem) and
 # pretrained with the dense grounding loss (model.pretrain.dense_weight) (issue 12). Together they
 # let the vision probe learn 4-12 px squares on scene backgrounds, which neither does alone.
-# The base is its own hash, built once; fine-tuning is the default recipe.
+# The base is its own hash, built once; fine-tuning is recipe=plain.
 defaults:
   - override /variant: full
   - override /recipe: plain  # a lever measured against recipe=plain (the default until 2026-12-17)

@@ -1,5 +1,5 @@
 # @package _global_
-# The default pretrained base (linear patch embedding, no dense pretraining) fine-tuned at lr 1e-3 with
+# The recipe=plain pretrained base (linear patch embedding, no dense pretraining) fine-tuned at lr 1e-3 with
 # the grounding terms (train.grounding; issue 12). Hypothesis, written before the run: if the terms in
 # fine-tuning carry the effect of job=full_conv_dense_grounded, this row matches it without the conv
 # stem and the dense base; if the base's grounding is needed, it stays at job=full_lr1e-3's level.
