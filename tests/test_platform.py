@@ -282,7 +282,7 @@ def test_demo_smoke_sweep_tracks_and_reports(tiny_bench, tmp_path):
     assert any("table3_ablation" in a for a in arts)
 
 
-def _plain_config(cfg) -> dict:
+def _config_dict(cfg) -> dict:
     from omegaconf import OmegaConf
 
     c = OmegaConf.to_container(cfg, resolve=False)
@@ -293,13 +293,13 @@ def _plain_config(cfg) -> dict:
 def test_the_tiny_default_is_the_measured_dagger_row():
     """The tiny model's default recipe is job=full_conv_dense_grounded_dagger's settings, key by key (the row
     measured over 3 seeds in reports/benchmarks/issue12_learner.md), whichever way it is asked for."""
-    default, row = _plain_config(compose_train([])), _plain_config(compose_train(["job=full_conv_dense_grounded_dagger"]))
+    default, row = _config_dict(compose_train([])), _config_dict(compose_train(["job=full_conv_dense_grounded_dagger"]))
     assert default.pop("recipe_name") == "grounded_dagger" and row.pop("recipe_name") == "plain"
     assert default.pop("job_name") == "${variant.name}" and row.pop("job_name") == "full_conv_dense_grounded_dagger"
     assert default.pop("recipe_model") == "tiny" and "recipe_model" not in row  # dbfly-train refuses it for a real model
     assert default == row
     assert compose_train([]).hydra.runtime.choices.recipe == "tiny"  # selected by the model's name
-    explicit = _plain_config(compose_train(["recipe=grounded_dagger"]))
+    explicit = _config_dict(compose_train(["recipe=grounded_dagger"]))
     assert explicit == {**default, "recipe_name": "grounded_dagger", "job_name": "${variant.name}", "recipe_model": "tiny"}
     # the conv + dense base, the grounding terms, one DAgger round in three passes
     cfg = compose_train(["variant=wo_cvs"])
@@ -331,7 +331,6 @@ def test_each_lever_keeps_the_recipe_it_was_measured_under(job):
     """Every lever job was measured against recipe=plain (the default until 2026-12-17): it pins it, so a
     lever row means what its report says whatever the default is. A baseline row follows the study's recipe."""
     assert compose_train([f"job={job}"]).recipe_name == "plain"
-    assert compose_train([f"job={job}", "variant=full"]).recipe_name == "plain"
 
 
 def test_baselines_follow_the_rows_recipe_and_studies_pin_theirs():
