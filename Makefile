@@ -11,6 +11,8 @@ DEMO_RECIPE ?= plain
 BENCH := $(DEMO_DIR)/benchmark
 LOG_DIR := $(DEMO_DIR)/logs
 REPORT_DIR ?= reports/demo
+# the test suite's workers (pytest-xdist): 2 on 2 cores, one torch thread each (tests/conftest.py); 0 runs it in-process
+TEST_WORKERS ?= 2
 
 .PHONY: setup demo test bench clean
 
@@ -39,7 +41,7 @@ demo: setup
 
 test: setup
 	$(VENV)/bin/ruff check src tests examples
-	$(PY) -m pytest
+	$(PY) -m pytest -n $(TEST_WORKERS)
 
 bench: setup
 	$(VENV)/bin/dbfly-bench
