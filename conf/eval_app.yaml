@@ -4,6 +4,9 @@ defaults:
   - policy: expert
   - train: null  # model=tiny names its training recipe; dbfly-eval reads none of it
   - model: tiny  # used by policy=vlm (model.path=<checkpoint> for a real one)
+  # the model's default recipe, as in dbfly-train (conf/recipe/<model>.yaml where it exists): a bare model=tiny
+  # is the base that dbfly-train's default fine-tunes and its zero-shot row flies; recipe=plain the linear-patch one
+  - optional recipe: ${model}
   - tracking: mlflow  # one MLflow run per evaluation, as dbfly-train's jobs (tracking=none: off)
   - _self_
 

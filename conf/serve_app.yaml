@@ -4,6 +4,9 @@ defaults:
   - policy: vlm
   - train: null  # model=tiny names its training recipe; dbfly-serve reads none of it
   - model: tiny
+  # the model's default recipe, as in dbfly-train (conf/recipe/<model>.yaml where it exists): a bare model=tiny
+  # is the base that dbfly-train's default fine-tunes and its zero-shot row flies; recipe=plain the linear-patch one
+  - optional recipe: ${model}
   - _self_
 
 serve:

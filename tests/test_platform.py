@@ -379,3 +379,31 @@ def test_a_baseline_row_runs_under_the_dagger_recipe(tiny_bench, tmp_path):
     summary = json.loads((tmp_path / "run" / "train_summary.json").read_text())
     assert summary["job"] == "random" and "test" in json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").glob("tiny-qwen3vl-*"))  # no base built
+
+
+def _compose_app(app, overrides):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(app, overrides=overrides)
+
+
+@pytest.mark.parametrize("app", ["eval_app", "serve_app"])
+def test_a_bare_tiny_model_is_the_default_recipes_base_in_every_app(app):
+    """dbfly-eval / dbfly-serve policy=vlm model=tiny without model.path build the base that dbfly-train's default
+    fine-tunes and its zero-shot row flies: the same model settings (so the same cached base), recipe=plain the
+    linear-patch one, and a real checkpoint none."""
+    for overrides in ([], ["recipe=plain"]):
+        assert _compose_app(app, overrides).model == compose_train(overrides).model, overrides
+    assert _compose_app(app, []).model.size.patch_stem == "conv"
+    assert "patch_stem" not in _compose_app(app, ["recipe=plain"]).model.size
+    assert "recipe_name" not in _compose_app(app, ["model=qwen3vl_8b"])
+
+
+def test_the_embedded_recipe_is_refused_for_a_real_model_by_eval_and_serve(tmp_path):
+    """A recipe names its model: dbfly-eval and dbfly-serve refuse recipe=grounded for a real checkpoint by name,
+    before any model loads (the path does not exist)."""
+    for prog in ("eval", "serve"):
+        r = subprocess.run([sys.executable, "-m", f"dbfly.cli.{prog}", "policy=vlm", "model=qwen3vl_8b",
+                            f"model.path={tmp_path / 'absent'}", "recipe=grounded", f"hydra.run.dir={tmp_path / prog}"]
+                           + (["tracking=none"] if prog == "eval" else []), capture_output=True, text=True, timeout=120)
+        assert r.returncode != 0
+        assert f"dbfly-{prog}: recipe=grounded is the tiny model's embedded recipe" in r.stderr + r.stdout, r.stderr[-2000:]

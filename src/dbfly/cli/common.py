@@ -70,6 +70,14 @@ def install_renderer(cfg) -> None:
     install(int(cfg.get("render_size") or cfg.data.image_size or 128))
 
 
+def check_recipe_model(cfg, prog: str) -> None:
+    """A recipe names the model it is for (recipe_model): refuse it for another, whose stem and base it would not change."""
+    recipe, model = cfg.get("recipe_name"), cfg.get("recipe_model")
+    if model and cfg.model.name != model:
+        raise SystemExit(f"{prog}: recipe={recipe} is the {model} model's embedded recipe (conv patch stem, dense "
+                         f"pretraining); model={cfg.model.name} has neither: leave the recipe out")
+
+
 def sampling_seed(cfg) -> int:
     """The data's seed (data.sampling_seed; 42, the paper's): rebalancing, validation slice and
     caps stay the same across training seeds."""

@@ -15,7 +15,7 @@ import sys
 
 from omegaconf import DictConfig, OmegaConf
 
-from .common import run_dir, run_hydra, split_command, write_json
+from .common import check_recipe_model, run_dir, run_hydra, split_command, write_json
 
 
 def write_policy_stats(policy, out) -> None:
@@ -62,6 +62,7 @@ def task(cfg: DictConfig):
         metrics = metrics_from_run(out, cfg.eval.protocol, int(cfg.eval.n_boot), int(cfg.seed))
         write_metrics(out, metrics)
     else:
+        check_recipe_model(cfg, "dbfly-eval")
         build_settings(cfg)  # refused by key before a model loads or a simulator starts
         write_json(out / "config.json", OmegaConf.to_container(cfg, resolve=True))
         tracker = JobTracker.from_config(cfg, out, name=eval_job_name(cfg), app="dbfly-eval")

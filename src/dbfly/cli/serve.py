@@ -17,7 +17,7 @@ import threading
 
 from omegaconf import DictConfig, OmegaConf
 
-from .common import log, run_dir, run_hydra, write_json
+from .common import check_recipe_model, log, run_dir, run_hydra, write_json
 
 NOT_SERVABLE = {"expert": "the expert replays the episode's own trajectory, which a client does not send",
                 "remote": "a server of a server", "openai": "serve the model with vLLM/SGLang directly"}
@@ -72,6 +72,7 @@ def task(cfg: DictConfig):
         import torch
 
         torch.set_num_threads(int(cfg.threads))
+    check_recipe_model(cfg, "dbfly-serve")
     settings = settings_from(cfg)
     try:
         key, where = load_api_key(cfg.serve.api_key_env, cfg.serve.api_key_file)

@@ -15,7 +15,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from ..vocab import resolve_splits
-from .common import install_renderer, log, run_dir, run_hydra, sampling_seed, split_command, write_json
+from .common import check_recipe_model, install_renderer, log, run_dir, run_hydra, sampling_seed, split_command, write_json
 
 
 def export_weights(module, processor, out: Path, finetune: str) -> Path:
@@ -180,10 +180,7 @@ def check_train_config(cfg: DictConfig) -> None:
     if cfg.train.get("val_closed_loop") and not float(cfg.train.val_fraction) > 0:
         raise SystemExit("dbfly-train: train.val_closed_loop flies the held-out validation episodes; "
                          "train.val_fraction=0 holds none out (train=paper trains on all): set train.val_fraction > 0")
-    recipe, model = cfg.get("recipe_name"), cfg.get("recipe_model")  # a recipe names the model it is for
-    if model and cfg.model.name != model:
-        raise SystemExit(f"dbfly-train: recipe={recipe} is the {model} model's embedded recipe (conv patch stem, dense "
-                         f"pretraining); model={cfg.model.name} has neither: leave the recipe out")
+    check_recipe_model(cfg, "dbfly-train")
     build_settings(cfg)  # an invalid eval.* setting is refused by key
 
 
