@@ -27,6 +27,12 @@ bench:
     # more, added with +: square=[lo,hi] (px, default 10-64), curriculum=[[lo,hi,steps],...] (other sizes first),
     # palette_name=world (binding over the simulator's 11 colours), background=render (object-free scene views),
     # size={patch_size:8}, image_size=256
+  compile:  # compile suite (not in the default list): fine-tuning steps of the default recipe's architecture, eager vs compiled
+    parts: [language_model, visual]  # which submodules torch.compile wraps
+    dynamic: true  # the batches' sequence lengths vary by a few tokens
+    steps: 30  # timed steps each, alternating eager and compiled
+    warmup_steps: 10  # untimed for the speedup; their excess over eager is the compile cost
+    batch_size: 8
   serve:  # serve suite (not in the default list): dbfly-serve of the tiny model (random weights) on loopback
     clients: 8  # concurrent clients, against dynamic batching (max_batch = clients) and one request at a time
     requests_per_client: 4

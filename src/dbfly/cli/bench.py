@@ -5,6 +5,7 @@
     dbfly-bench bench.suites=[gpu]        # on a GPU node: Qwen3-VL-8B architecture, random weights, bf16
     dbfly-bench bench.suites=[vision]     # how fast the tiny model learns to see a red square, per patch init and seed
     dbfly-bench bench.suites=[serve]      # dbfly-serve: 8 clients batched vs one at a time; loopback overhead per request
+    dbfly-bench bench.suites=[compile]    # fine-tuning steps eager vs torch.compile: speedup, compile cost, break-even
 """
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ from omegaconf import DictConfig
 
 from .common import run_dir, run_hydra, write_json
 
-SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision", "serve")
+SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision", "serve", "compile")
 
 
 def _vision_settings(cfg) -> dict:
@@ -40,6 +41,22 @@ def _tiny_model_size() -> dict:
     return {"size": OmegaConf.to_container(tiny.size), "image_size": int(tiny.image_size)}
 
 
+def _default_recipe_size() -> dict:
+    """model=tiny's size under its default recipe (conf/recipe/tiny.yaml composed, e.g. the conv patch stem)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import OmegaConf
+
+    from .common import CONFIG_DIR
+
+    if GlobalHydra.instance().is_initialized():  # inside dbfly-bench's own Hydra app: the same config directory
+        cfg = compose("train_app")
+    else:
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = compose("train_app")
+    return OmegaConf.to_container(cfg.model.size, resolve=True)
+
+
 def _serve_suite(cfg: DictConfig) -> dict:
     from omegaconf import OmegaConf
 
@@ -51,7 +68,7 @@ def _serve_suite(cfg: DictConfig) -> dict:
 def task(cfg: DictConfig):
     from omegaconf import OmegaConf
 
-    from ..bench import data_bench, gpu_bench, model_bench, rollout_bench, vision_probe
+    from ..bench import compile_bench, data_bench, gpu_bench, model_bench, rollout_bench, vision_probe
 
     suites = list(cfg.bench.suites)
     bad = [s for s in suites if s not in SUITES]
@@ -66,6 +83,9 @@ def task(cfg: DictConfig):
                       "gpu": lambda: gpu_bench.bench_gpu(**OmegaConf.to_container(cfg.bench.gpu, resolve=True)),
                       "vision": lambda: vision_probe.bench_vision(**_vision_settings(cfg)),
                       "serve": lambda: _serve_suite(cfg),
+                      "compile": lambda: compile_bench.bench_compile(_default_recipe_size(),
+                                                                     **OmegaConf.to_container(cfg.bench.compile,
+                                                                                              resolve=True)),
                       }[s]()
         print(json.dumps(results[s], indent=2), flush=True)
     path = write_json(run_dir() / "bench.json", results)

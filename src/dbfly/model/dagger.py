@@ -162,7 +162,7 @@ def relabel_round(episodes_by_id: Mapping[str, Episode], records: Sequence[Mappi
                   states_per_episode: int | None = 8, decimals: int = 4, planner: Planner = plan_expert,
                   world_of: Callable[[Episode], object] | None = None) -> RoundSamples:
     """Relabel the visited states of a round's flight records (see the module docstring)."""
-    world_of = world_of or _scene_world
+    world_of = world_of or scene_world
     out = RoundSamples()
     traj, where = [], []  # relabelled trajectories, and the state entry of each
     for rec in records:
@@ -215,7 +215,8 @@ def relabel_round(episodes_by_id: Mapping[str, Episode], records: Sequence[Mappi
     return out
 
 
-def _scene_world(episode: Episode):
+def scene_world(episode: Episode):
+    """The procedural world an episode was generated in (its scene.json), where the expert plans."""
     from ..sim.scene_io import load_scene
 
     path = episode.extras.get("scene_path")

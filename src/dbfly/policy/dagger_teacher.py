@@ -18,7 +18,7 @@ import numpy as np
 
 from ..decision import Decision
 from ..geometry import world_to_body
-from ..model.dagger import _scene_world, expert_continuation, state_rng
+from ..model.dagger import scene_world, expert_continuation, state_rng
 from ..sim.expert import ExpertPlanningError
 from ..vocab import N_WAYPOINTS
 from .base import StepInput
@@ -69,7 +69,7 @@ class TeacherAfterWrongStop:
             self.stats["wrong_stops"] += 1
             if self.max_per_episode is not None and self._used[ep.id] >= self.max_per_episode:
                 continue
-            world = self._worlds.get(ep.id) or self._worlds.setdefault(ep.id, _scene_world(ep))
+            world = self._worlds.get(ep.id) or self._worlds.setdefault(ep.id, scene_world(ep))
             try:
                 plan, _ = expert_continuation(world, pose.position, pose.orientation_xyzw, ep.target_position,
                                               state_rng(self.seed, self.round_, ep.id, int(item.step)))
