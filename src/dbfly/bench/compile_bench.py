@@ -3,9 +3,9 @@
 Two copies of the default recipe's architecture (conv patch stem; random weights: a step's time does not
 depend on them) take the same fine-tuning steps (eq. 13 with the decision weight, AdamW) on the same
 batches, one eager and one with the chosen parts compiled, alternating step by step so that the machine's
-load hits both alike. Compiling pays once (the first steps, recompiles for new sequence lengths included)
-and saves a little on each later step; the break-even is the number of steps after which it has paid off,
-to set against a job's ~3,200 steps (2,000 expert steps and the DAgger pass).
+load hits both alike. Compiling costs the first steps' excess over eager (a later recompile would show in
+the timed steps instead) and saves a little on each later step; the break-even is the number of steps after
+which it has paid off, to set against a job's ~3,200 steps (2,000 expert steps and the DAgger pass).
 """
 from __future__ import annotations
 
