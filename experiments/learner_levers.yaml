@@ -28,6 +28,7 @@ hydra:
             job=full_conv_dense_lr1e-3, job=full_conv_dense_grounded,
             job=full_grounded, job=full_conv_dense_target, job=full_conv_dense_dense,
             job=full_conv_dense_grounded_dagger, job=full_conv_dense_grounded_dagger2,
-            job=full_conv_dense_grounded_dagger_teacher, job=full_conv_dense_grounded_dagger_x2]
+            job=full_conv_dense_grounded_dagger_teacher, job=full_conv_dense_grounded_dagger_x2,
+            job=full_frozen_vision]
     params:
       seed: 42,1,2

@@ -19,6 +19,7 @@ size:  # overrides of dbfly.model.tiny.TINY_DEFAULTS
 dtype: float32
 device: cpu
 finetune: full
+freeze_vision: null  # null: the mode's own (full: trained; lora: frozen, as the paper); true: train all but the vision tower
 decoding: constrained  # a minutes-old model from scratch emits invalid JSON often; free decoding: policy.decoding=free
 lora: {r: 8, alpha: 16, dropout: 0.0}
 # The pretraining stage that stands in for a VLM's (dbfly.model.pretrain): grounding / VQA on

@@ -63,12 +63,20 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
 
     L.seed_everything(int(cfg.seed), workers=True)
     variant = variant_from_config(cfg.variant)
-    model, processor = load(cfg)
-    model = apply_finetuning(model, cfg.model.finetune, OmegaConf.to_container(cfg.model.lora))
     t = cfg.train
     from ..model.finetune_grounding import check_grounding
+    from ..model.module import vision_frozen
 
     grounding = check_grounding(OmegaConf.to_container(t.grounding) if t.get("grounding") is not None else None)
+    try:
+        frozen = vision_frozen(cfg.model.finetune, cfg.model.get("freeze_vision"))
+    except ValueError as e:
+        raise SystemExit(f"dbfly-train: {e}") from None
+    if frozen and grounding["dense_weight"] > 0:  # its labels are the tower's own tokens: only its head would learn
+        raise SystemExit("dbfly-train: train.grounding.dense_weight > 0 trains the vision tower's tokens, but the tower "
+                         "is frozen (model.freeze_vision / finetune=lora); set train.grounding.dense_weight=0")
+    model, processor = load(cfg)  # after the checks: it may build the base first
+    model = apply_finetuning(model, cfg.model.finetune, OmegaConf.to_container(cfg.model.lora), frozen)
     vc = model.config.vision_config  # a merged visual token covers (patch x merge)^2 pixels of a view
     block = int(vc.patch_size) * int(vc.spatial_merge_size) if any(grounding.values()) else 0
     if block and view_size(cfg) is None:

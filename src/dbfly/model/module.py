@@ -20,14 +20,32 @@ class NonFiniteLossError(RuntimeError):
     pass
 
 
-def apply_finetuning(model, finetune: str, lora: dict | None = None):
-    """LoRA on the language model's projections only, vision tower frozen; or full fine-tuning."""
+def vision_frozen(finetune: str, freeze_vision: "bool | None") -> bool:
+    """Whether fine-tuning leaves the vision tower (patch stem, blocks, mergers) as the base has it.
+    None: the mode's own answer (LoRA: frozen, as the paper's; full: trained). LoRA adapts only the
+    language model's projections, so asking it to train the tower is an error, not a silent no-op."""
+    if finetune not in ("lora", "full"):
+        raise ValueError(f"finetune must be 'lora' or 'full', got {finetune!r}")
+    if freeze_vision is None:
+        return finetune == "lora"
+    if not isinstance(freeze_vision, bool):
+        raise ValueError(f"model.freeze_vision must be true, false or null, got {freeze_vision!r}")
+    if finetune == "lora" and not freeze_vision:
+        raise ValueError("model.freeze_vision=false with finetune=lora: LoRA adapts only the language model's "
+                         "projections, the vision tower stays frozen (model.finetune=full trains it)")
+    return freeze_vision
+
+
+def apply_finetuning(model, finetune: str, lora: dict | None = None, freeze_vision: "bool | None" = None):
+    """LoRA on the language model's projections only, vision tower frozen; or full fine-tuning,
+    of everything or (`freeze_vision`) of everything but the vision tower."""
+    frozen = vision_frozen(finetune, freeze_vision)
     if finetune == "full":
         for p in model.parameters():
             p.requires_grad_(True)
+        if frozen:  # no gradient reaches the tower: its backward (~a third of a tiny model's step) is skipped
+            model.model.visual.requires_grad_(False)
         return model
-    if finetune != "lora":
-        raise ValueError(f"finetune must be 'lora' or 'full', got {finetune!r}")
     from peft import LoraConfig, get_peft_model
 
     lora = dict(lora or {})
