@@ -33,6 +33,10 @@ bench:
     steps: 30  # timed steps each, alternating eager and compiled
     warmup_steps: 10  # untimed for the speedup; their excess over eager is the compile cost
     batch_size: 8
+  freeze:  # freeze suite (not in the default list): fine-tuning steps of the default recipe's architecture, every weight vs all but the vision tower
+    steps: 30  # timed steps each, alternating the two copies
+    warmup_steps: 5
+    batch_size: 8
   serve:  # serve suite (not in the default list): dbfly-serve of the tiny model (random weights) on loopback
     clients: 8  # concurrent clients, against dynamic batching (max_batch = clients) and one request at a time
     requests_per_client: 4

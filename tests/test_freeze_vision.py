@@ -97,3 +97,22 @@ def test_dbfly_train_with_a_frozen_tower_exports_the_base_tower_unchanged(tiny_b
     assert visual and language
     assert all(np.array_equal(trained[k], start[k]) for k in visual)
     assert any(not np.array_equal(trained[k], start[k]) for k in language)
+
+
+def test_the_freeze_suite_steps_two_copies_and_keeps_the_frozen_tower():
+    """dbfly-bench bench.suites=[freeze] on the default recipe's sizes (read from the config files): the two copies
+    start from the same weights, so their first losses agree exactly; the frozen copy's tower is bit for bit the same
+    after its steps; the tower is a part of the model, not all of it."""
+    import yaml
+
+    from dbfly.bench.freeze_bench import bench_freeze_vision
+    from dbfly.cli.bench import SUITES
+    from test_platform import CONF
+
+    size = {**yaml.safe_load((CONF / "model" / "tiny.yaml").read_text())["size"],
+            **yaml.safe_load((CONF / "recipe" / "grounded.yaml").read_text())["model"]["size"]}
+    out = bench_freeze_vision(size, steps=2, warmup_steps=1, batch_size=2)
+    assert "freeze" in SUITES
+    assert out["tower_unchanged"] is True and out["first_loss_abs_diff"] == 0.0
+    assert 0 < out["tower_params"] < out["params"]
+    assert out["trained_step_ms"] > 0 and out["frozen_step_ms"] > 0 and out["tower_forward_ms"] > 0

@@ -38,36 +38,51 @@ def compile_parts(model, parts, dynamic: bool = True):
     return model
 
 
-def bench_compile(size: dict, steps: int = 30, warmup_steps: int = 10, batch_size: int = 8,
-                  parts=("language_model", "visual"), dynamic: bool = True, decision_weight: float = 5.0) -> dict:
-    """`size`: the tiny model's settings (model.size of the recipe measured; dbfly-bench passes the default's)."""
-    from ..data.uav_vln_fov import set_scene_renderer
+def side_by_side_steps(models: dict, batches, n: int, decision_weight: float) -> tuple[dict, dict]:
+    """`n` fine-tuning steps (eq. 13 with the decision weight, AdamW on each model's trainable weights) of every
+    model on the same batches, alternating model by model within each step so that the machine's load hits them
+    alike; returns ({name: seconds per step}, {name: loss per step})."""
     from ..model.module import answer_loss
+
+    opts = {k: torch.optim.AdamW([p for p in m.parameters() if p.requires_grad], lr=1e-3) for k, m in models.items()}
+    secs = {k: [] for k in models}
+    losses = {k: [] for k in models}
+    for i in range(n):
+        for name, model in models.items():
+            model.train()
+            t0 = time.perf_counter()
+            loss = answer_loss(model, batches[i], decision_weight)
+            opts[name].zero_grad()
+            loss.backward()
+            opts[name].step()
+            secs[name].append(time.perf_counter() - t0)
+            losses[name].append(float(loss.detach()))
+    return secs, losses
+
+
+def bench_batches(size: dict, batch_size: int, n: int, tmp: str):
+    """(a freshly built tiny model of `size`, `n` batches of the bench benchmark's training samples)."""
+    from ..data.uav_vln_fov import set_scene_renderer
     from ..model.tiny import ensure_tiny_model
     from ..sim.scene_io import scene_renderer
 
     set_scene_renderer(scene_renderer(IMAGE_SIZE))
+    root = _bench_root(tmp)
+    path = ensure_tiny_model(Path(tmp) / "cache", seed=0, image_size=IMAGE_SIZE, **size)
+    model, _, batches = _setup(path, root, batch_size, n * batch_size)
+    if len(batches) < n:
+        raise ValueError(f"{len(batches)} batches of {batch_size}, fewer than the {n} steps asked")
+    return model, batches
+
+
+def bench_compile(size: dict, steps: int = 30, warmup_steps: int = 10, batch_size: int = 8,
+                  parts=("language_model", "visual"), dynamic: bool = True, decision_weight: float = 5.0) -> dict:
+    """`size`: the tiny model's settings (model.size of the recipe measured; dbfly-bench passes the default's)."""
     with tempfile.TemporaryDirectory() as tmp:
-        root = _bench_root(tmp)
-        path = ensure_tiny_model(Path(tmp) / "cache", seed=0, image_size=IMAGE_SIZE, **size)
-        eager, _, batches = _setup(path, root, batch_size, (warmup_steps + steps) * batch_size)
-        if len(batches) < warmup_steps + steps:
-            raise ValueError(f"bench.compile: {len(batches)} batches, fewer than warmup_steps + steps")
+        eager, batches = bench_batches(size, batch_size, warmup_steps + steps, tmp)
         compiled = compile_parts(copy.deepcopy(eager), parts, dynamic)
-        models = {"eager": eager, "compiled": compiled}
-        opts = {k: torch.optim.AdamW(m.parameters(), lr=1e-3) for k, m in models.items()}
-        secs = {k: [] for k in models}
-        losses = {k: [] for k in models}
-        for i in range(warmup_steps + steps):
-            for name, model in models.items():
-                model.train()
-                t0 = time.perf_counter()
-                loss = answer_loss(model, batches[i], decision_weight)
-                opts[name].zero_grad()
-                loss.backward()
-                opts[name].step()
-                secs[name].append(time.perf_counter() - t0)
-                losses[name].append(float(loss.detach()))
+        secs, losses = side_by_side_steps({"eager": eager, "compiled": compiled}, batches, warmup_steps + steps,
+                                          decision_weight)
     warm = {k: sum(v[:warmup_steps]) for k, v in secs.items()}
     per_step = {k: sum(v[warmup_steps:]) / steps for k, v in secs.items()}
     overhead = warm["compiled"] - warm["eager"]

@@ -6,6 +6,7 @@
     dbfly-bench bench.suites=[vision]     # how fast the tiny model learns to see a red square, per patch init and seed
     dbfly-bench bench.suites=[serve]      # dbfly-serve: 8 clients batched vs one at a time; loopback overhead per request
     dbfly-bench bench.suites=[compile]    # fine-tuning steps eager vs torch.compile: speedup, compile cost, break-even
+    dbfly-bench bench.suites=[freeze]     # fine-tuning steps, every weight vs all but the vision tower (model.freeze_vision)
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from omegaconf import DictConfig
 
 from .common import run_dir, run_hydra, write_json
 
-SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision", "serve", "compile")
+SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision", "serve", "compile", "freeze")
 
 
 def _vision_settings(cfg) -> dict:
@@ -68,7 +69,7 @@ def _serve_suite(cfg: DictConfig) -> dict:
 def task(cfg: DictConfig):
     from omegaconf import OmegaConf
 
-    from ..bench import compile_bench, data_bench, gpu_bench, model_bench, rollout_bench, vision_probe
+    from ..bench import compile_bench, data_bench, freeze_bench, gpu_bench, model_bench, rollout_bench, vision_probe
 
     suites = list(cfg.bench.suites)
     bad = [s for s in suites if s not in SUITES]
@@ -86,6 +87,9 @@ def task(cfg: DictConfig):
                       "compile": lambda: compile_bench.bench_compile(_default_recipe_size(),
                                                                      **OmegaConf.to_container(cfg.bench.compile,
                                                                                               resolve=True)),
+                      "freeze": lambda: freeze_bench.bench_freeze_vision(_default_recipe_size(),
+                                                                         **OmegaConf.to_container(cfg.bench.freeze,
+                                                                                                  resolve=True)),
                       }[s]()
         print(json.dumps(results[s], indent=2), flush=True)
     path = write_json(run_dir() / "bench.json", results)
