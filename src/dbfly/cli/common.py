@@ -64,10 +64,11 @@ def write_json(path: Path, obj: Any) -> Path:
 
 def install_renderer(cfg) -> None:
     """Procedural episodes carry scene.json: the reader renders their views lazily at the
-    configured size (render_size: the same size the simulator renders in closed loop)."""
+    configured size (render_size: the same size the simulator renders in closed loop), once per
+    state across jobs when data.render_store names a folder."""
     from ..sim.scene_io import install_renderer as install
 
-    install(int(cfg.get("render_size") or cfg.data.image_size or 128))
+    install(int(cfg.get("render_size") or cfg.data.image_size or 128), cfg.data.get("render_store"))
 
 
 def check_recipe_model(cfg, prog: str) -> None:

@@ -4,7 +4,7 @@ benchmark or with other evaluation settings, without training it again.
 The job keeps its identity (variant, job, seed, recipe, study, model and stop settings), so `dbfly-report` and
 `dbfly-eval compare` read the new run directory as that job's row. A trained job flies the weights it exported
 (`model/`, or `adapter/` for LoRA, inside RUN); a baseline or zero-shot job rebuilds its policy from its config.
-Only what says where and how the closed loop runs may change: data.root / data.meta_dir / data.split, eval.*,
+Only what says where and how the closed loop runs may change: data.root / data.meta_dir / data.split / data.render_store, eval.*,
 sim, tracking, paths and threads. Anything else (variant=..., train.*, model.*) is refused by name, since it
 would no longer be the job that was trained. A study re-evaluates all its runs as a Hydra multirun:
 
@@ -20,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from .run_names import run_name
 
 # what an override may change: where and how the closed loop runs, not what was trained
-EVAL_KEYS = ("data.root", "data.meta_dir", "data.split", "eval", "sim", "tracking", "paths", "threads", "run", "command")
+EVAL_KEYS = ("data.root", "data.meta_dir", "data.split", "data.render_store", "eval", "sim", "tracking", "paths", "threads", "run", "command")
 FROM_INVOCATION = ("tracking", "paths", "threads")  # this process's own, whatever the job used
 
 

@@ -30,8 +30,18 @@ def _views(episodes, size: int, key: tuple[int, int]) -> list:
     return resize_views(load_frame_images(episodes[key[0]], key[1]), size)
 
 
+def _store_counted(fn, key):
+    """(key, fn(key), what the render store did for it: {"loaded": n, "rendered": n}, empty without a store)."""
+    from ..sim.render_store import active_render_store
+
+    store = active_render_store()
+    before = dict(store.counts) if store is not None else None
+    value = fn(key)
+    return key, value, {k: store.counts[k] - before[k] for k in before} if store is not None else {}
+
+
 def _prefetch_job(key):
-    return key, _views(_PREFETCH["episodes"], _PREFETCH["image_size"], key)
+    return _store_counted(lambda k: _views(_PREFETCH["episodes"], _PREFETCH["image_size"], k), key)
 
 
 def _grounding(episodes, size: int, block: int, key: tuple[int, int]):
@@ -41,7 +51,8 @@ def _grounding(episodes, size: int, block: int, key: tuple[int, int]):
 
 
 def _grounding_job(key):
-    return key, _grounding(_PREFETCH["episodes"], _PREFETCH["image_size"], _PREFETCH["block"], key)
+    return _store_counted(lambda k: _grounding(_PREFETCH["episodes"], _PREFETCH["image_size"], _PREFETCH["block"], k),
+                          key)
 
 
 class SampleDataset(Dataset):
@@ -118,6 +129,7 @@ class SampleDataset(Dataset):
         if self.grounding_block:
             jobs.append((_grounding_job, self.grounding_of, self._ground, sorted(wanted - set(self._ground))))
         parallel = workers > 1 and len(wanted) > 1 and sys.platform == "linux"
+        store: dict = {}  # the render store's loads and renders, summed over the processes
         for job, serial, cache, keys in jobs:
             if parallel and len(keys) > 1:
                 import multiprocessing as mp
@@ -125,15 +137,19 @@ class SampleDataset(Dataset):
                 _PREFETCH.update(episodes=self.episodes, image_size=self.image_size, block=self.grounding_block)
                 try:
                     with mp.get_context("fork").Pool(int(workers)) as pool:
-                        for key, value in pool.imap_unordered(job, keys, chunksize=32):
-                            cache[key] = value
+                        results = list(pool.imap_unordered(job, keys, chunksize=32))
                 finally:
                     _PREFETCH.clear()
             else:
-                for key in keys:
-                    cache[key] = serial(key)
+                results = [_store_counted(serial, key) for key in keys]
+            for key, value, counted in results:
+                cache[key] = value
+                for k, n in counted.items():
+                    store[k] = store.get(k, 0) + n
         out = {"views": len(jobs[0][3]), "seconds": round(time.perf_counter() - t0, 2),
                "workers": int(workers) if parallel else 1, "workers_asked": int(workers)}
+        if store:
+            out["render_store"] = store
         if self.grounding_block:
             from .finetune_grounding import target_in_view
 

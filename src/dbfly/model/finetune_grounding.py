@@ -79,6 +79,7 @@ def frame_grounding(episode, t: int, size: int, block: int) -> tuple[np.ndarray,
     """(token_labels (tokens, 2) int64, target_dist (tokens + 1,) float32) of frame t's front then
     down view rendered at `size` from the episode's scene.json (tokens: both views' merged tokens)."""
     from ..sim.render import render_views
+    from ..sim.render_store import active_render_store
     from ..sim.scene_io import load_scene
 
     path = episode.extras.get("scene_path")
@@ -88,10 +89,14 @@ def frame_grounding(episode, t: int, size: int, block: int) -> tuple[np.ndarray,
     oid = meta.get("target_object_id")
     if oid is None:
         raise ValueError(f"train.grounding: the scene of episode {episode.id} has no target_object_id ({path})")
-    views = render_views(world, (episode.positions[t], episode.orientations[t]), size=int(size))
+    store = active_render_store()
+    if store is not None:  # the same renders as the views' (one pass for both, and none in a later job)
+        ids = [i for _, i in store.views(path, episode.positions[t], episode.orientations[t], int(size))]
+    else:
+        ids = [v.object_id for v in render_views(world, (episode.positions[t], episode.orientations[t]), size=int(size))]
     named = scene_named(world)
-    labels = np.concatenate([render_token_labels(v.object_id, block, named) for v in views]).astype(np.int64)
-    pixels = np.concatenate([block_pixels(v.object_id == int(oid), block) for v in views])
+    labels = np.concatenate([render_token_labels(i, block, named) for i in ids]).astype(np.int64)
+    pixels = np.concatenate([block_pixels(i == int(oid), block) for i in ids])
     return labels, target_distribution(pixels)
 
 

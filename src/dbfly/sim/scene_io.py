@@ -27,10 +27,16 @@ def load_scene(scene_path: str) -> tuple[World, dict]:
 
 
 def scene_renderer(size: int = 128):
-    """fn(scene_path, position, orientation_xyzw) -> (front, down) RGB uint8, for the reader."""
+    """fn(scene_path, position, orientation_xyzw) -> (front, down) RGB uint8, for the reader; through the
+    installed render store (dbfly.sim.render_store) when there is one."""
     from .render import render_views
+    from .render_store import active_render_store
 
     def render(scene_path, position, orientation_xyzw):
+        store = active_render_store()
+        if store is not None:
+            (front, _), (down, _) = store.views(scene_path, position, orientation_xyzw, size)
+            return front, down
         world, _ = load_scene(str(scene_path))
         front, down = render_views(world, (np.asarray(position, float), np.asarray(orientation_xyzw, float)), size=size)
         return front.rgb, down.rgb
@@ -38,11 +44,14 @@ def scene_renderer(size: int = 128):
     return render
 
 
-def install_renderer(size: int = 128) -> None:
-    """The dataset reader renders procedural episodes' views at `size` (scene.json beside them)."""
+def install_renderer(size: int = 128, store: "str | None" = None) -> None:
+    """The dataset reader renders procedural episodes' views at `size` (scene.json beside them), kept in the
+    render store at `store` (a folder; None: rendered every time)."""
     from ..data.uav_vln_fov import set_scene_renderer
+    from .render_store import RenderStore, set_render_store
 
     set_scene_renderer(scene_renderer(size))
+    set_render_store(RenderStore(store) if store else None)
 
 
 def start_visibility(episode, size: int = 128) -> bool | None:
