@@ -26,11 +26,18 @@ def test_a_stored_state_is_the_render_bit_for_bit_and_is_read_back_not_rendered(
     _, scene, pos, ori = state
     front, down = render_views(load_scene(scene)[0], (pos, ori), size=64)
     store = rs.RenderStore(tmp_path)
+    calls = []
+
+    def render():
+        calls.append(1)
+        return render_views(load_scene(scene)[0], (pos, ori), size=64)
+
     for expect in ({"loaded": 0, "rendered": 1}, {"loaded": 1, "rendered": 1}):  # first rendered, then loaded
-        (f_rgb, f_id), (d_rgb, d_id) = store.views(scene, pos, ori, 64)
+        (f_rgb, f_id), (d_rgb, d_id) = store.views(scene, pos, ori, 64, render)
         assert store.counts == expect
         assert np.array_equal(f_rgb, front.rgb) and np.array_equal(d_rgb, down.rgb)
         assert np.array_equal(f_id, front.object_id) and np.array_equal(d_id, down.object_id)
+    assert len(calls) == 1  # the second call read the entry
     assert len(list(tmp_path.rglob("*.npz"))) == 1 and not list(tmp_path.rglob("*.tmp"))
 
 
@@ -54,11 +61,15 @@ def test_the_key_moves_with_the_pose_the_size_the_scene_bytes_and_the_simulator_
 def test_a_damaged_entry_is_an_error_that_names_it(state, tmp_path):
     _, scene, pos, ori = state
     store = rs.RenderStore(tmp_path)
-    store.views(scene, pos, ori, 64)
+
+    def render():
+        return render_views(load_scene(scene)[0], (pos, ori), size=64)
+
+    store.views(scene, pos, ori, 64, render)
     entry = next(tmp_path.rglob("*.npz"))
     entry.write_bytes(entry.read_bytes()[:100])  # truncated
     with pytest.raises(DatasetError, match="unreadable render store entry") as e:
-        store.views(scene, pos, ori, 64)
+        store.views(scene, pos, ori, 64, render)
     assert str(entry) in str(e.value)
 
 

@@ -10,7 +10,7 @@ expect_train_episodes: null  # a job measured on one benchmark's train split nam
 sampling_seed: 42
 image_size: 128  # lazily rendered front/down views
 # each state's rendered views kept on disk, keyed by the scene file, the pose, the size and the simulator's code,
-# so a study's jobs render a state once (dbfly.sim.render_store; ~23 KB a state); null: render every time
+# so a study's jobs render a state once (dbfly.sim.render_store; ~29 KB a state); null: render every time
 render_store: ${paths.cache_dir}/renders
 # refuse (skip_invalid: count) a mark.json target farther than this from every spawn-area record;
 # null: no limit. Why 50 m: DEFAULT_MAX_TARGET_MATCH_M in src/dbfly/data/spawnarea.py

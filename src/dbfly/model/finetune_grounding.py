@@ -89,11 +89,12 @@ def frame_grounding(episode, t: int, size: int, block: int) -> tuple[np.ndarray,
     oid = meta.get("target_object_id")
     if oid is None:
         raise ValueError(f"train.grounding: the scene of episode {episode.id} has no target_object_id ({path})")
+    pose = (episode.positions[t], episode.orientations[t])
     store = active_render_store()
     if store is not None:  # the same renders as the views' (one pass for both, and none in a later job)
-        ids = [i for _, i in store.views(path, episode.positions[t], episode.orientations[t], int(size))]
+        ids = [i for _, i in store.views(path, *pose, int(size), lambda: render_views(world, pose, size=int(size)))]
     else:
-        ids = [v.object_id for v in render_views(world, (episode.positions[t], episode.orientations[t]), size=int(size))]
+        ids = [v.object_id for v in render_views(world, pose, size=int(size))]
     named = scene_named(world)
     labels = np.concatenate([render_token_labels(i, block, named) for i in ids]).astype(np.int64)
     pixels = np.concatenate([block_pixels(i == int(oid), block) for i in ids])

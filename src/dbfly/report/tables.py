@@ -77,6 +77,8 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
          "4x train episodes", "levers"),
         ("full_conv_dense_grounded_dagger_x2", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, "
          "2x samples and flights", "levers"),
+        ("full_frozen_vision", "Conv + dense base, lr 1e-3, target term, 1 DAgger round, vision tower frozen",
+         "levers"),
     ],
 }
 STUDY_TITLES = {

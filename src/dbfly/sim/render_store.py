@@ -10,7 +10,7 @@ renamed, so concurrent jobs never see half a file; an unreadable entry is an err
 
 ``data.render_store`` (procedural benchmarks; default ``${paths.cache_dir}/renders``, null: off) installs one for
 the dataset reader and the grounding labels. Counts of what was loaded and what was rendered go into the run's
-prefetch report. Remove the folder to reclaim its space (~23 KB a state).
+prefetch report. Remove the folder to reclaim its space (~29 KB a state).
 """
 from __future__ import annotations
 
@@ -66,8 +66,9 @@ class RenderStore:
     def path(self, key: str) -> Path:
         return self.root / key[:2] / f"{key}.npz"
 
-    def views(self, scene_path, position, orientation_xyzw, size: int):
-        """((front rgb, front id), (down rgb, down id)) of the state, from the store or rendered into it."""
+    def views(self, scene_path, position, orientation_xyzw, size: int, render):
+        """((front rgb, front id), (down rgb, down id)) of the state: from the store, or `render()` (the caller's
+        ``render_views`` of that state: (front, down) RenderOutput) written into it."""
         p = self.path(render_key(scene_path, position, orientation_xyzw, size))
         if p.exists():
             try:
@@ -78,12 +79,7 @@ class RenderStore:
                                    "data.render_store=null", str(p), "bad_format") from None
             self.counts["loaded"] += 1
             return (a[0], a[1]), (a[2], a[3])
-        from .render import render_views
-        from .scene_io import load_scene
-
-        world, _ = load_scene(str(scene_path))
-        front, down = render_views(world, (np.asarray(position, float), np.asarray(orientation_xyzw, float)),
-                                   size=int(size))
+        front, down = render()
         arrays = dict(front_rgb=front.rgb, front_id=front.object_id.astype(np.int32),
                       down_rgb=down.rgb, down_id=down.object_id.astype(np.int32))
         p.parent.mkdir(parents=True, exist_ok=True)

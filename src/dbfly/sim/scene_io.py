@@ -32,13 +32,17 @@ def scene_renderer(size: int = 128):
     from .render import render_views
     from .render_store import active_render_store
 
+    def views(scene_path, position, orientation_xyzw):
+        world, _ = load_scene(str(scene_path))
+        return render_views(world, (np.asarray(position, float), np.asarray(orientation_xyzw, float)), size=size)
+
     def render(scene_path, position, orientation_xyzw):
         store = active_render_store()
         if store is not None:
-            (front, _), (down, _) = store.views(scene_path, position, orientation_xyzw, size)
+            (front, _), (down, _) = store.views(scene_path, position, orientation_xyzw, size,
+                                                lambda: views(scene_path, position, orientation_xyzw))
             return front, down
-        world, _ = load_scene(str(scene_path))
-        front, down = render_views(world, (np.asarray(position, float), np.asarray(orientation_xyzw, float)), size=size)
+        front, down = views(scene_path, position, orientation_xyzw)
         return front.rgb, down.rgb
 
     return render
