@@ -5,7 +5,8 @@
 # (linear patch embedding, or the conv patch stem), and that base fine-tuned with grounding terms
 # beside eq. 13 (train.grounding), with one or two DAgger rounds on top, and one round whose flights go
 # on past a wrong stop with the teacher's step (train.dagger_teacher_stop), and one with every budget doubled
-# (a point on the learning curve, 21.5-25 min a job). The 4x-train-episodes row runs on its own benchmark, so apart:
+# (a point on the learning curve, 21.5-25 min a job), and the default recipe with the vision tower frozen
+# (model.freeze_vision; -4.9 pp overall, not adopted). The 4x-train-episodes row runs on its own benchmark, so apart:
 #   dbfly-data generate benchmark=small_wide data.root=outputs/wide/benchmark
 #   dbfly-train experiment=learner_levers 'hydra.sweeper.rows=["job=full_conv_dense_grounded_dagger_wide"]' \
 #     data.root=outputs/wide/benchmark

@@ -244,6 +244,8 @@ def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher):
     assert dg["base_samples"] == summary["data"]["train_samples"] == 16
     assert dg["aggregate_samples"] == rd["aggregate_samples"] == 16 + rd["added"]
     assert rd["global_step"] >= 1 and set(rd["seconds"]) == {"fly", "relabel", "render", "train"}
+    # the new states' views come through the render store (a fresh cache: every visited pose is rendered, once)
+    assert rd["prefetch"]["views"] == rd["added"] and rd["prefetch"]["render_store"]["rendered"] == rd["added"]
     states = json.loads((run / "dagger" / "round_1" / "states.json").read_text())
     assert len(states) == rd["relabelled"] and sum(s["outcome"] == "kept" for s in states) == rd["kept"]
     assert (run / "logs" / "dagger_round_1" / "metrics.csv").is_file() and (run / "model" / "config.json").is_file()

@@ -95,8 +95,7 @@ def run_dagger(cfg: DictConfig, out: Path, policy, module, dm, settings, logger=
         # DAgger samples join as they are: the variant's rebalancing stays on the expert set only
         dm.train_set = dm.train_set.extended(*aggregate(dm.train_set.samples, dm.train_set.episodes, rs.samples,
                                                         rs.episodes))
-        if dm.prefetch_workers > 0:
-            dm.train_set.prefetch(dm.prefetch_workers)
+        prefetch = dm.train_set.prefetch(dm.prefetch_workers) if dm.prefetch_workers > 0 else None  # the new states
         t3 = time.perf_counter()
         fit = fit_round(cfg, out, module, dm, r, settings.epochs)
         t4 = time.perf_counter()
@@ -105,6 +104,7 @@ def run_dagger(cfg: DictConfig, out: Path, policy, module, dm, settings, logger=
                "decisions": metrics.get("decisions"),
                **({"teacher": dict(flying.stats)} if flying is not policy else {}),
                **rs.report(), "aggregate_samples": len(dm.train_set), **fit,
+               **({"prefetch": prefetch} if prefetch is not None else {}),
                "seconds": {"fly": round(t1 - t0, 2), "relabel": round(t2 - t1, 2), "render": round(t3 - t2, 2),
                            "train": round(t4 - t3, 2)}}
         report["rounds"].append(rec)
