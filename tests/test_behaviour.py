@@ -4,7 +4,9 @@ import math
 import subprocess
 import sys
 
-from dbfly.evaluation.behaviour import approach, behaviour, true_directions
+import pytest
+
+from dbfly.evaluation.behaviour import approach, behaviour, collision_of, final_offset, true_directions
 
 LEVEL = [0.0, 0.0, 0.0, 1.0]  # xyzw, yaw 0: body = NED
 
@@ -72,6 +74,26 @@ def test_cli_behaviour_reads_the_run_records(tmp_path):
     assert "prior copied 67%" in r.stdout and "without a direction 1" in r.stdout
     assert saved["approach"] == {"success": 1, "near_missed": 0, "passed_above": 1, "never_near": 0}
     assert "passed above 1 (median 20.0 m high)" in r.stdout
+    assert saved["collisions"]["unrecorded"] == 1 and "collisions: target 0  object 0  obstacle 0  ground 0  unrecorded 1" in r.stdout
     bad = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "behaviour", f"+runs=[{tmp_path / 'none'}]",
                           f"hydra.run.dir={out}"], capture_output=True, text=True)
     assert bad.returncode != 0 and "no records" in (bad.stderr + bad.stdout)
+
+
+def test_collisions_by_what_was_hit_and_the_wrong_stops_by_hand():
+    a, b = _records()  # a: a successful stop; b: a collision recorded before the kind event existed
+    g = {**b, "id": "g", "collision": True, "sim_events": {"collision_ground": 1, "stuck": 2}}
+    t = {**b, "id": "t", "collision": True, "sim_events": {"collision_target": 1}}
+    # wrong stops: 12 m east and 4 m above the target (z 0 against 4), then 5 m east and 10 m above
+    w1 = {**a, "id": "w1", "success": False, "final_distance": 12.6, "target": [0.0, 0.0, 4.0],
+          "positions": [[30, 0, 0], [12, 0, 0]]}
+    w2 = {**w1, "id": "w2", "target": [0.0, 0.0, 0.0], "positions": [[30, 0, 0], [3, 4, -10]]}
+    got = behaviour([a, b, g, t, w1, w2])
+    assert got["collisions"] == {"target": 1, "object": 0, "obstacle": 0, "ground": 1, "unrecorded": 1}
+    assert got["wrong_stops"] == 2
+    assert got["wrong_stop_median_horizontal"] == pytest.approx((12.0 + 5.0) / 2)
+    assert got["wrong_stop_median_height"] == pytest.approx((4.0 + 10.0) / 2)
+    assert collision_of(a) is None and final_offset(w2) == pytest.approx((5.0, 10.0))
+    with pytest.raises(ValueError, match="2 collisions"):
+        collision_of({**g, "sim_events": {"collision_ground": 1, "collision_object": 1}})
+    assert math.isnan(behaviour([a])["wrong_stop_median_height"])

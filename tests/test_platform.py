@@ -61,7 +61,7 @@ def test_every_job_composes(job):
     assert cfg.model.pretrain.enabled == (job != "full_random_init")
     rounds = {"full_dagger": 1, "full_conv_dense_grounded_dagger": 1, "full_conv_dense_grounded_dagger2": 2,
               "full_conv_dense_grounded_dagger_teacher": 1, "full_conv_dense_grounded_dagger_wide": 1,
-              "full_conv_dense_grounded_dagger_x2": 1, "full_frozen_vision": 1}
+              "full_conv_dense_grounded_dagger_x2": 1, "full_frozen_vision": 1, "full_192px": 1}
     assert cfg.train.dagger_rounds == rounds.get(job, 0)
 
 
@@ -71,7 +71,7 @@ def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
                          "full_grounded", "full_conv_dense_target", "full_conv_dense_dense",
                          "full_conv_dense_grounded_dagger", "full_conv_dense_grounded_dagger2",
                          "full_conv_dense_grounded_dagger_teacher", "full_conv_dense_grounded_dagger_wide",
-                         "full_conv_dense_grounded_dagger_x2", "full_frozen_vision"}
+                         "full_conv_dense_grounded_dagger_x2", "full_frozen_vision", "full_192px"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -198,6 +198,12 @@ def test_learner_levers_and_embedded_ablation_studies():
     assert row["model"].pop("freeze_vision") is True and base["model"].pop("freeze_vision") is None
     assert row["train"]["grounding"].pop("dense_weight") == 0.0 and base["train"]["grounding"].pop("dense_weight") == 1.0
     assert row.pop("job_name") == "full_frozen_vision" and base.pop("job_name")
+    row.pop("hydra", None), base.pop("hydra", None)
+    assert row == base
+    # the 192 px row is the one-round row at 192 px views (its own base: the size is in the base's hash)
+    row, base = OmegaConf.to_container(compose_train(["job=full_192px"]), resolve=False), copy.deepcopy(one)
+    assert row["model"].pop("image_size") == 192 and base["model"].pop("image_size") == 128
+    assert row.pop("job_name") == "full_192px" and base.pop("job_name")
     row.pop("hydra", None), base.pop("hydra", None)
     assert row == base
     # the committed study file of the ablation under that recipe is the command-line switch, key by key

@@ -188,7 +188,9 @@ def test_cli_remote_evaluation_equals_local_vlm(tiny_cache, tiny_bench, tmp_path
 def test_serve_bench_rounds_alternate_modes(tiny):
     from dbfly.bench.serve_bench import _throughput
 
-    batched, single = _throughput(_vlm(tiny, max_new_tokens=8), clients=2, rounds=1, max_wait_ms=2000)
+    # the batch closes as soon as it holds both clients' steps, so a long wait costs nothing when they arrive
+    # together; 2 s was too short on a loaded 2-core machine (the second request came later, a batch of one)
+    batched, single = _throughput(_vlm(tiny, max_new_tokens=8), clients=2, rounds=1, max_wait_ms=60_000)
     assert batched["decisions"] == single["decisions"] == 2
     assert batched["mean_batch_steps"] == 2 and single["mean_batch_steps"] == 1
 

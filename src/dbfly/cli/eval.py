@@ -104,8 +104,8 @@ def compare(cfg: DictConfig, out):
 
 def behaviour(cfg: DictConfig, out):
     """Per run and split, from the records: the prior copied into target_direction, the direction right
-    where the prior is wrong, stops near the target, and how near the failed episodes came
-    (dbfly.evaluation.behaviour)."""
+    where the prior is wrong, stops near the target, how near the failed episodes came, what the
+    collisions hit and where the wrong stops were (dbfly.evaluation.behaviour)."""
     from ..evaluation.behaviour import behaviour as behaviour_of
     from ..evaluation.compare import as_run_list
     from ..evaluation.metrics import load_records
@@ -129,6 +129,10 @@ def behaviour(cfg: DictConfig, out):
             print(f"{'':{len(run)}} {'':9s} approach: success {a['success']}  near missed {a['near_missed']}  "
                   f"passed above {a['passed_above']} (median {b['passed_above_median_height']:.1f} m high)  "
                   f"never near {a['never_near']}")
+            c = b["collisions"]
+            print(f"{'':{len(run)}} {'':9s} collisions: " + "  ".join(f"{k} {v}" for k, v in c.items())
+                  + f"  wrong stops {b['wrong_stops']} (median {b['wrong_stop_median_horizontal']:.1f} m away, "
+                  f"{b['wrong_stop_median_height']:.1f} m high)")
     write_json(out / "behaviour.json", res)
     return res
 

@@ -13,7 +13,11 @@ The success rate says whether it arrived; these say why not, for a VLM policy th
   pose within `near_m` in 3D, so OSR counts it, but no stop there), `passed_above` (a pose within
   `near_m` horizontally, never in 3D: it came over the target too high), `never_near` (no pose
   within `near_m` horizontally: the direction or the reach failed), with the median height above
-  the target at the horizontally closest pose of the `passed_above` episodes.
+  the target at the horizontally closest pose of the `passed_above` episodes;
+- **collisions by what was hit** (the simulator's `collision_<kind>` flight event in the record's
+  `sim_events`: target, object, obstacle, ground); a collision whose simulator names no kind (AirSim,
+  records older than the event) is counted as `unrecorded`;
+- **wrong stops**: the median horizontal distance and height above the target at the stops that failed.
 
 Decisions without a target direction (variants without the field) are counted and left out.
 """
@@ -27,9 +31,10 @@ import numpy as np
 from ..deliberation.decision_chain import target_direction
 from ..deliberation.presets import PAPER
 from ..geometry import world_to_body
+from ..sim.flight import COLLISION_KINDS
 from ..vocab import DIRECTIONS
 
-__all__ = ["true_directions", "approach", "behaviour"]
+__all__ = ["true_directions", "approach", "collision_of", "final_offset", "behaviour"]
 APPROACH = ("success", "near_missed", "passed_above", "never_near")
 
 
@@ -61,13 +66,34 @@ def approach(record: dict, near_m: float = 10.0) -> tuple[str, float]:
     return kind, float(height[closest])
 
 
+def collision_of(record: dict) -> "str | None":
+    """What a collided episode hit (COLLISION_KINDS, or "unrecorded"); None without a collision."""
+    if not (record.get("collision") or record.get("end_reason") == "collision"):
+        return None
+    kinds = [k for k in COLLISION_KINDS if (record.get("sim_events") or {}).get(f"collision_{k}")]
+    if len(kinds) > 1:
+        raise ValueError(f"episode {record.get('id')!r} records {len(kinds)} collisions ({kinds}); a collision ends it")
+    return kinds[0] if kinds else "unrecorded"
+
+
+def final_offset(record: dict) -> tuple[float, float]:
+    """Horizontal distance to the target and height above it (m, -z in NED) at the last logged pose."""
+    d = np.asarray(record["positions"][-1], float) - np.asarray(record["target"], float)
+    return float(np.linalg.norm(d[:2])), float(-d[2])
+
+
 def behaviour(records: Iterable[dict], near_m: float = 10.0, thresholds=PAPER) -> dict:
     """Counts and shares over the records' decisions (see the module docstring)."""
     n = copied = prior_wrong = right = no_field = 0
     ends, stops, near = Counter(), 0, 0
     kinds, above = Counter({k: 0 for k in APPROACH}), []
+    hits, wrong = Counter({k: 0 for k in COLLISION_KINDS + ("unrecorded",)}), []
     for r in records:
         ends[r["end_reason"]] += 1
+        if (hit := collision_of(r)) is not None:
+            hits[hit] += 1
+        if r["end_reason"] == "stop" and not r["success"]:
+            wrong.append(final_offset(r))
         kind, height = approach(r, near_m)
         kinds[kind] += 1
         if kind == "passed_above":
@@ -87,4 +113,7 @@ def behaviour(records: Iterable[dict], near_m: float = 10.0, thresholds=PAPER) -
     return {"decisions": n, "prior_copied": share(copied, n), "prior_wrong_decisions": prior_wrong,
             "right_where_prior_wrong": share(right, prior_wrong), "without_direction": no_field,
             "stops": stops, "stops_near": near, "near_m": float(near_m), "end_reasons": dict(ends),
-            "approach": dict(kinds), "passed_above_median_height": float(np.median(above)) if above else float("nan")}
+            "approach": dict(kinds), "passed_above_median_height": float(np.median(above)) if above else float("nan"),
+            "collisions": dict(hits), "wrong_stops": len(wrong),
+            "wrong_stop_median_horizontal": float(np.median([w[0] for w in wrong])) if wrong else float("nan"),
+            "wrong_stop_median_height": float(np.median([w[1] for w in wrong])) if wrong else float("nan")}

@@ -79,6 +79,7 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
          "2x samples and flights", "levers"),
         ("full_frozen_vision", "Conv + dense base, lr 1e-3, target term, 1 DAgger round, vision tower frozen",
          "levers"),
+        ("full_192px", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, 192 px views", "levers"),
     ],
 }
 STUDY_TITLES = {

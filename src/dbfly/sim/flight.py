@@ -15,9 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from dbfly.geometry import yaw_to_quat
-from dbfly.sim.world import World
+from dbfly.sim.world import KIND_OBJECT, World
 
 YAW_HOLD_RATIO = 0.5
+COLLISION_KINDS = ("target", "object", "obstacle", "ground")  # what a collision sample is in, first that holds
 MIN_HORIZONTAL = 1e-3  # metres
 
 
@@ -79,3 +80,19 @@ def fly_waypoints(world: World, position: np.ndarray, yaw: float, waypoints_worl
     return FlightResult(positions=positions, orientations=q, times=times, collided=cidx is not None,
                         collision_index=cidx, final_position=positions[-1].copy(), final_orientation=q[-1].copy(),
                         duration_s=float(times[-1]))
+
+
+def collision_kind(world: World, point: np.ndarray, target_object_id: "int | None", clearance: float = 0.0,
+                   ground_clearance: float = 0.0) -> str:
+    """What the collision sample `point` is in (COLLISION_KINDS): the instruction's target, another named
+    object, an obstacle (building, tree), else the ground. A box wins over the ground: objects stand on it."""
+    hit = world.boxes_at(point, clearance)
+    if target_object_id is not None and np.any(world.box_id[hit] == int(target_object_id)):
+        return "target"
+    if np.any(world.box_kind[hit] == KIND_OBJECT):
+        return "object"
+    if len(hit):
+        return "obstacle"
+    if float(np.asarray(point, float).reshape(3)[2]) >= -ground_clearance:
+        return "ground"
+    raise ValueError(f"point {np.asarray(point).tolist()} is in no box and above the ground: not a collision sample")

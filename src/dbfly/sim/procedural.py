@@ -8,7 +8,7 @@ import numpy as np
 from ..data.episode import Episode, Observation
 from ..geometry import quat_to_yaw
 from .base import Flight, SimulatorError
-from .flight import fly_waypoints
+from .flight import collision_kind, fly_waypoints
 from .render import observe
 from .scene_io import load_scene
 
@@ -60,7 +60,11 @@ class ProceduralSimulator:
         if self.timing is not None:
             self.timing["flight"] += time.perf_counter() - t0
         self._pos, self._ori = res.final_position.copy(), res.final_orientation.copy()
-        return Flight(self._observe(), res.positions, bool(res.collided), float(res.duration_s))
+        # what was hit, a counted flight event (the records' sim_events: collision_ground, collision_target, ...)
+        kind = collision_kind(self.world, res.final_position, self.target_object_id,
+                              ground_clearance=self.ground_clearance) if res.collided else None
+        events = {f"collision_{kind}": 1} if kind else {}
+        return Flight(self._observe(), res.positions, bool(res.collided), float(res.duration_s), events=events)
 
     def close(self) -> None:
         self.world = None

@@ -241,6 +241,14 @@ class World:
             hit[a:a + step] |= np.any(np.all(np.abs(loc) <= h[None], -1), -1)
         return hit
 
+    def boxes_at(self, point: np.ndarray, clearance: float = 0.0) -> np.ndarray:
+        """Indices of the boxes (inflated by `clearance`) that contain one world point (3,)."""
+        p = np.asarray(point, float).reshape(3)
+        if not self.num_boxes:
+            return np.zeros(0, np.int64)
+        loc = _rot_local(p[None, :] - self.box_center, self.box_yaw)
+        return np.flatnonzero(np.all(np.abs(loc) <= self.box_half + clearance, -1))
+
     # ---------------------------------------------------------- serialisation
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable; floats go through Python's repr so the round trip is exact."""
