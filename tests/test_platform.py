@@ -182,11 +182,13 @@ def test_learner_levers_and_embedded_ablation_studies():
     assert a.pop("job_name") == "full_conv_dense_grounded_dagger_teacher" and b.pop("job_name")
     a.pop("hydra", None), b.pop("hydra", None)
     assert a == b
-    # the data rows: the one-round row with its train split (4x episodes) or its budgets (2x) alone
+    # the data rows and the 192 px row: the one-round row with its train split (4x episodes), its budgets (2x) or
+    # its view size (its own base: the size is in the base's hash) alone
     one = OmegaConf.to_container(compose_train(["job=full_conv_dense_grounded_dagger"]), resolve=False)
     for job, changed in (("full_conv_dense_grounded_dagger_wide", {("data", "expect_train_episodes"): 1600}),
                          ("full_conv_dense_grounded_dagger_x2", {("train", "max_train_samples"): 16000,
-                                                                  ("train", "dagger_episodes"): 256})):
+                                                                  ("train", "dagger_episodes"): 256}),
+                         ("full_192px", {("model", "image_size"): 192})):
         row, base = OmegaConf.to_container(compose_train([f"job={job}"]), resolve=False), copy.deepcopy(one)
         for (group, key), value in changed.items():
             assert row[group].pop(key) == value != base[group].pop(key), (job, key)
@@ -198,12 +200,6 @@ def test_learner_levers_and_embedded_ablation_studies():
     assert row["model"].pop("freeze_vision") is True and base["model"].pop("freeze_vision") is None
     assert row["train"]["grounding"].pop("dense_weight") == 0.0 and base["train"]["grounding"].pop("dense_weight") == 1.0
     assert row.pop("job_name") == "full_frozen_vision" and base.pop("job_name")
-    row.pop("hydra", None), base.pop("hydra", None)
-    assert row == base
-    # the 192 px row is the one-round row at 192 px views (its own base: the size is in the base's hash)
-    row, base = OmegaConf.to_container(compose_train(["job=full_192px"]), resolve=False), copy.deepcopy(one)
-    assert row["model"].pop("image_size") == 192 and base["model"].pop("image_size") == 128
-    assert row.pop("job_name") == "full_192px" and base.pop("job_name")
     row.pop("hydra", None), base.pop("hydra", None)
     assert row == base
     # the committed study file of the ablation under that recipe is the command-line switch, key by key
