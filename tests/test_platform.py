@@ -61,7 +61,8 @@ def test_every_job_composes(job):
     assert cfg.model.pretrain.enabled == (job != "full_random_init")
     rounds = {"full_dagger": 1, "full_conv_dense_grounded_dagger": 1, "full_conv_dense_grounded_dagger2": 2,
               "full_conv_dense_grounded_dagger_teacher": 1, "full_conv_dense_grounded_dagger_wide": 1,
-              "full_conv_dense_grounded_dagger_x2": 1, "full_frozen_vision": 1, "full_192px": 1}
+              "full_conv_dense_grounded_dagger_x2": 1, "full_frozen_vision": 1, "full_192px": 1,
+              "full_pretrain_x4": 1}
     assert cfg.train.dagger_rounds == rounds.get(job, 0)
 
 
@@ -71,7 +72,8 @@ def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
                          "full_grounded", "full_conv_dense_target", "full_conv_dense_dense",
                          "full_conv_dense_grounded_dagger", "full_conv_dense_grounded_dagger2",
                          "full_conv_dense_grounded_dagger_teacher", "full_conv_dense_grounded_dagger_wide",
-                         "full_conv_dense_grounded_dagger_x2", "full_frozen_vision", "full_192px"}
+                         "full_conv_dense_grounded_dagger_x2", "full_frozen_vision", "full_192px",
+                         "full_pretrain_x4"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -182,16 +184,20 @@ def test_learner_levers_and_embedded_ablation_studies():
     assert a.pop("job_name") == "full_conv_dense_grounded_dagger_teacher" and b.pop("job_name")
     a.pop("hydra", None), b.pop("hydra", None)
     assert a == b
-    # the data rows and the 192 px row: the one-round row with its train split (4x episodes), its budgets (2x) or
-    # its view size (its own base: the size is in the base's hash) alone
+    # the data rows, the 192 px row and the 4x-pretraining row: the one-round row with its train split (4x episodes),
+    # its budgets (2x), its view size or its base's pretraining worlds (each in the base's hash: its own base) alone
     one = OmegaConf.to_container(compose_train(["job=full_conv_dense_grounded_dagger"]), resolve=False)
     for job, changed in (("full_conv_dense_grounded_dagger_wide", {("data", "expect_train_episodes"): 1600}),
                          ("full_conv_dense_grounded_dagger_x2", {("train", "max_train_samples"): 16000,
                                                                   ("train", "dagger_episodes"): 256}),
-                         ("full_192px", {("model", "image_size"): 192})):
+                         ("full_192px", {("model", "image_size"): 192}),
+                         ("full_pretrain_x4", {("model", "pretrain", "worlds"): 480})):
         row, base = OmegaConf.to_container(compose_train([f"job={job}"]), resolve=False), copy.deepcopy(one)
-        for (group, key), value in changed.items():
-            assert row[group].pop(key) == value != base[group].pop(key), (job, key)
+        for (*groups, key), value in changed.items():
+            r, b = row, base
+            for g in groups:
+                r, b = r[g], b[g]
+            assert r.pop(key) == value != b.pop(key), (job, key)
         assert row.pop("job_name") == job and base.pop("job_name") == "full_conv_dense_grounded_dagger"
         row.pop("hydra", None), base.pop("hydra", None)
         assert row == base, job
