@@ -8,10 +8,12 @@
     dbfly-eval compare +a=RUN_A +b=RUN_B                    # paired SR/SPL difference on the same episodes
     dbfly-eval behaviour +runs=[RUN,...]                    # prior copied, direction right where the prior is wrong
     dbfly-eval reevaluate +run=RUN data.root=DIR             # a trained job's weights on another benchmark
+    dbfly-eval grounding +bases=[BASE_A,BASE_B]              # two pretrained bases on every held-out question, paired
 """
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -49,6 +51,8 @@ def task(cfg: DictConfig):
         return compare(cfg, out)
     if cfg.command == "behaviour":
         return behaviour(cfg, out)
+    if cfg.command == "grounding":
+        return grounding(cfg, out)
     if cfg.command == "reevaluate":
         from hydra.core.hydra_config import HydraConfig
 
@@ -137,7 +141,39 @@ def behaviour(cfg: DictConfig, out):
     return res
 
 
-COMMANDS = ("evaluate", "metrics", "compare", "behaviour", "reevaluate")
+def grounding(cfg: DictConfig, out):
+    """Held-out grounding of one pretrained tiny base, or of two paired by question (first minus second), on
+    every question of the held-out worlds (dbfly.evaluation.base_grounding)."""
+    from ..evaluation.base_grounding import compare_bases
+    from ..evaluation.compare import as_run_list
+
+    if not cfg.get("bases"):
+        sys.exit("dbfly-eval grounding: give +bases=[<base dir>] or +bases=[<base dir>,<base dir>] (a - b)")
+    try:
+        res = compare_bases(as_run_list(cfg.bases), n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
+    except ValueError as e:
+        sys.exit(f"dbfly-eval grounding: {e}")
+    names = [Path(b).name for b in res["bases"]]
+    print(f"{res['questions']} held-out questions; exact match % [95% CI]")
+    print("| kind | most common answer | " + " | ".join(names) + (" | a - b (McNemar p) |" if len(names) == 2 else " |"))
+    kinds = list(res["majority_answer"]) + ["all"]
+    for k in kinds:
+        cells = []
+        for b in res["bases"]:
+            r = res["per_base"][b]["all" if k == "all" else "by_kind"]
+            r = r if k == "all" else r[k]
+            cells.append(f"{r['accuracy']:.1f} [{r['ci'][0]:.1f}, {r['ci'][1]:.1f}]")
+        maj = "" if k == "all" else f"{res['majority_answer'][k]:.1f}"
+        line = f"| {k} | {maj} | " + " | ".join(cells)
+        if "paired" in res:
+            p = res["paired"]["all"] if k == "all" else res["paired"]["by_kind"][k]
+            line += f" | {p['diff']:+.1f} [{p['ci'][0]:+.1f}, {p['ci'][1]:+.1f}] ({p['p_value']:.2g})"
+        print(line + " |")
+    write_json(out / "grounding.json", res)
+    return res
+
+
+COMMANDS = ("evaluate", "metrics", "compare", "behaviour", "reevaluate", "grounding")
 
 
 def main() -> None:
