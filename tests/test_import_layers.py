@@ -20,7 +20,7 @@ LAYERS = (
     ("data",),
     ("prompting",),
     ("deliberation", "variants"),
-    ("geometry", "vocab", "decision", ""),  # "": the dbfly package itself (its version)
+    ("geometry", "vocab", "decision", "workers", ""),  # "": the dbfly package itself (its version)
 )
 RANK = {name: len(LAYERS) - i for i, layer in enumerate(LAYERS) for name in layer}
 

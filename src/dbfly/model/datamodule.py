@@ -132,11 +132,11 @@ class SampleDataset(Dataset):
         store: dict = {}  # the render store's loads and renders, summed over the processes
         for job, serial, cache, keys in jobs:
             if parallel and len(keys) > 1:
-                import multiprocessing as mp
+                from ..workers import fork_pool
 
                 _PREFETCH.update(episodes=self.episodes, image_size=self.image_size, block=self.grounding_block)
                 try:
-                    with mp.get_context("fork").Pool(int(workers)) as pool:
+                    with fork_pool(int(workers)) as pool:
                         results = list(pool.imap_unordered(job, keys, chunksize=32))
                 finally:
                     _PREFETCH.clear()

@@ -152,9 +152,9 @@ def generate_vqa(settings: dict, image_size: int, heldout: bool = False, stage: 
                 max_distance=float(dist), stream=0 if stage is None else stage + 1, token_block=int(token_block))
     try:
         if settings["workers"] > 1 and n > 1 and sys.platform == "linux":
-            import multiprocessing as mp
+            from ..workers import fork_pool
 
-            with mp.get_context("fork").Pool(settings["workers"]) as pool:
+            with fork_pool(settings["workers"]) as pool:
                 results = dict(pool.imap_unordered(_world_job, range(n), chunksize=2))
         else:
             results = dict(_world_job(i) for i in range(n))

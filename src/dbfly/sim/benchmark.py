@@ -240,9 +240,9 @@ def generate_benchmark(cfg: Any, root: str | Path, overwrite: bool = True) -> di
             for i, prior in enumerate(split_priors(cfg["prior_shares"], int(n), int(cfg["seed"]), split))]
     workers = max(1, int(cfg.get("workers", 1)))
     if workers > 1:
-        import multiprocessing as mp
+        from ..workers import fork_pool
 
-        with mp.get_context("fork").Pool(workers) as pool:
+        with fork_pool(workers) as pool:
             results = pool.map(_job, jobs, chunksize=8)
     else:
         results = [_job(j) for j in jobs]
