@@ -102,8 +102,9 @@ def test_each_app_has_only_its_own_keys():
     assert {"format", "stats", "preview", "benchmark"} <= set(data) and "bench" not in data
     assert "bench" in bench and not {"format", "stats", "preview", "benchmark", "train", "model"} & set(bench)
     # model=tiny selects its training config (train=tiny: the paper's with a CPU-sized schedule) and its default
-    # recipe (grounded_dagger, at lr 1e-3); recipe=plain is that config alone; other models train by the paper's
-    assert train.train.lr == 1.0e-3 and train.recipe_name == "grounded_dagger" and train.train.weight_decay == 0.0
+    # recipe (grounded_dagger on the 4x-pretrained base, at lr 1e-3); recipe=plain is that config alone; other models
+    # train by the paper's
+    assert train.train.lr == 1.0e-3 and train.recipe_name == "grounded_dagger_x4pre" and train.train.weight_decay == 0.0
     assert compose_train(["recipe=plain"]).train.lr == 3.0e-3
     assert compose_train(["model=qwen3vl_8b", "model.path=/ckpt"]).train.lr == 1.0e-4
 
@@ -306,16 +307,22 @@ def _config_dict(cfg) -> dict:
 
 
 def test_the_tiny_default_is_the_measured_dagger_row():
-    """The tiny model's default recipe is job=full_conv_dense_grounded_dagger's settings, key by key (the row
-    measured over 3 seeds in reports/benchmarks/issue12_learner.md), whichever way it is asked for."""
-    default, row = _config_dict(compose_train([])), _config_dict(compose_train(["job=full_conv_dense_grounded_dagger"]))
-    assert default.pop("recipe_name") == "grounded_dagger" and row.pop("recipe_name") == "plain"
-    assert default.pop("job_name") == "${variant.name}" and row.pop("job_name") == "full_conv_dense_grounded_dagger"
+    """The tiny model's default recipe is job=full_pretrain_x4's settings, key by key (the row measured over 3 seeds
+    in reports/benchmarks/issue12_learner.md), whichever way it is asked for; recipe=grounded_dagger is the same
+    on the 120-world base (job=full_conv_dense_grounded_dagger)."""
+    default, row = _config_dict(compose_train([])), _config_dict(compose_train(["job=full_pretrain_x4"]))
+    assert default.pop("recipe_name") == "grounded_dagger_x4pre" and row.pop("recipe_name") == "plain"
+    assert default.pop("job_name") == "${variant.name}" and row.pop("job_name") == "full_pretrain_x4"
     assert default.pop("recipe_model") == "tiny" and "recipe_model" not in row  # dbfly-train refuses it for a real model
     assert default == row
     assert compose_train([]).hydra.runtime.choices.recipe == "tiny"  # selected by the model's name
-    explicit = _config_dict(compose_train(["recipe=grounded_dagger"]))
-    assert explicit == {**default, "recipe_name": "grounded_dagger", "job_name": "${variant.name}", "recipe_model": "tiny"}
+    explicit = _config_dict(compose_train(["recipe=grounded_dagger_x4pre"]))
+    assert explicit == {**default, "recipe_name": "grounded_dagger_x4pre", "job_name": "${variant.name}",
+                        "recipe_model": "tiny"}
+    older = _config_dict(compose_train(["recipe=grounded_dagger"]))
+    assert older["model"]["pretrain"].pop("worlds") == 120 and default["model"]["pretrain"].pop("worlds") == 480
+    assert {**older, "recipe_name": None} == {**default, "recipe_name": None, "recipe_model": "tiny",
+                                              "job_name": "${variant.name}"}
     # the conv + dense base, the grounding terms, one DAgger round in three passes
     cfg = compose_train(["variant=wo_cvs"])
     assert (cfg.model.size.patch_stem, cfg.model.pretrain.dense_weight, cfg.train.lr) == ("conv", 1.0, 1e-3)
@@ -350,9 +357,9 @@ def test_each_lever_keeps_the_recipe_it_was_measured_under(job):
 
 def test_baselines_follow_the_rows_recipe_and_studies_pin_theirs():
     for job in ("random", "fixed", "expert", "zero_shot"):
-        assert compose_train([f"job={job}"]).recipe_name == "grounded_dagger"
+        assert compose_train([f"job={job}"]).recipe_name == "grounded_dagger_x4pre"
         assert compose_train([f"job={job}", "recipe=plain"]).recipe_name == "plain"
-    assert compose_train(["experiment=embedded_ablation"]).recipe_name == "grounded_dagger"  # the default recipe
+    assert compose_train(["experiment=embedded_ablation"]).recipe_name == "grounded_dagger_x4pre"  # the default recipe
     levers = compose_train(["experiment=learner_levers"])
     assert levers.recipe_name == "plain" and levers.train.lr == 3e-3  # its variant=full row: the old default
     assert compose_train(["experiment=learner_levers", "recipe=grounded_dagger"]).recipe_name == "grounded_dagger"

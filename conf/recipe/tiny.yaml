@@ -1,11 +1,14 @@
 # @package _global_
 # The tiny model's default recipe (train_app.yaml selects recipe=<model> when that file exists; a real
-# checkpoint has none): recipe=grounded_dagger, the embedded learner's best measured recipe (issue 12).
-# Issue 12 asks the tiny default to use DAgger where it helps, and every other lever decided by measurement
-# over seeds: under the issue-14 protocol this recipe reaches Test SR 14.7 +- 7.6 % over 3 seeds against
-# 4.0 +- 0 % for recipe=plain (+10.9 pp [+7.3, +14.9] overall, p 2e-8; reports/benchmarks/issue12_learner.md).
+# checkpoint has none): recipe=grounded_dagger_x4pre, the embedded learner's best measured recipe (issue 12):
+# recipe=grounded_dagger (the conv + dense base, the grounding terms, one DAgger round) on a base pretrained on
+# 4x the worlds. Issue 12 asks every lever to be decided by measurement over seeds. Measured as job=full_pretrain_x4
+# over 3 seeds against recipe=grounded_dagger: +4.7 pp [+1.1, +8.7] overall SR pooled (p 0.022), Test UO and
+# Test US >= 18 % in every seed (reports/benchmarks/issue12_learner.md, thirteenth session). Its cost: the base
+# takes ~4x as long to build, once (34 min on a slow 2-core machine; model.pretrain.worlds=120 gives the old one).
+# recipe=grounded_dagger (+10.9 pp over recipe=plain, p 2e-8) was the default before it.
 # Every row of a study (variants and baselines) gets it alike, so an ablation stays an ablation.
-# recipe=plain: the CPU-sized paper recipe without the stem, the grounding terms and DAgger (the old default).
+# recipe=plain: the CPU-sized paper recipe without the stem, the grounding terms and DAgger (the first default).
 defaults:
-  - grounded_dagger
+  - grounded_dagger_x4pre
   - _self_
