@@ -10,8 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from dbfly.evaluation.base_grounding import (accuracy_with_interval, answers_correct, compare_bases, heldout_questions,
-                                             paired_accuracy)
+from dbfly.evaluation.base_grounding import accuracy_with_interval, compare_bases, heldout_questions, paired_accuracy
 from dbfly.model.pretrain import answer_questions, ensure_pretrained_tiny, grounding_accuracy
 
 TINY_PRE = {"worlds": 2, "poses_per_world": 5, "questions_per_view": 2, "heldout_worlds": 1, "heldout_questions": 4,
@@ -53,9 +52,12 @@ def test_compare_bases_pairs_every_heldout_question(bases):
     assert res["questions"] == len(samples) > TINY_PRE["heldout_questions"]
     from dbfly.model.loading import load_model_and_processor
 
+    correct = {}
     for base in (one, longer):  # each base's accuracy, as the pretraining's own scorer gives it on the same questions
         model, processor = load_model_and_processor(base, dtype="float32", device="cpu")
-        own = grounding_accuracy(answer_questions(model, processor, samples, views), samples)
+        answers = answer_questions(model, processor, samples, views)
+        correct[base] = np.array([a == s.answer for a, s in zip(answers, samples)])
+        own = grounding_accuracy(answers, samples)
         assert res["per_base"][str(base)]["all"]["accuracy"] == pytest.approx(100.0 * own["exact_match"])
         for kind, r in own["by_kind"].items():
             assert res["per_base"][str(base)]["by_kind"][kind]["accuracy"] == pytest.approx(100.0 * r["accuracy"])
@@ -63,7 +65,7 @@ def test_compare_bases_pairs_every_heldout_question(bases):
     p = res["paired"]["all"]
     assert p["a"] == pytest.approx(res["per_base"][str(longer)]["all"]["accuracy"])
     assert p["diff"] == pytest.approx(p["a"] - p["b"])
-    c_long, c_one = (answers_correct(b, samples, views) for b in (longer, one))
+    c_long, c_one = correct[longer], correct[one]  # the discordant questions, from the answers themselves
     assert (p["only_a"], p["only_b"]) == (int((c_long & ~c_one).sum()), int((~c_long & c_one).sum()))
     assert sum(r["n"] for r in res["paired"]["by_kind"].values()) == len(samples)
 

@@ -156,17 +156,16 @@ def grounding(cfg: DictConfig, out):
     names = [Path(b).name for b in res["bases"]]
     print(f"{res['questions']} held-out questions; exact match % [95% CI]")
     print("| kind | most common answer | " + " | ".join(names) + (" | a - b (McNemar p) |" if len(names) == 2 else " |"))
-    kinds = list(res["majority_answer"]) + ["all"]
-    for k in kinds:
-        cells = []
-        for b in res["bases"]:
-            r = res["per_base"][b]["all" if k == "all" else "by_kind"]
-            r = r if k == "all" else r[k]
-            cells.append(f"{r['accuracy']:.1f} [{r['ci'][0]:.1f}, {r['ci'][1]:.1f}]")
+    def row(part: dict, k: str) -> dict:  # a kind's entry, or the one over all questions
+        return part["all"] if k == "all" else part["by_kind"][k]
+
+    for k in list(res["majority_answer"]) + ["all"]:
+        cells = [f"{r['accuracy']:.1f} [{r['ci'][0]:.1f}, {r['ci'][1]:.1f}]"
+                 for r in (row(res["per_base"][b], k) for b in res["bases"])]
         maj = "" if k == "all" else f"{res['majority_answer'][k]:.1f}"
         line = f"| {k} | {maj} | " + " | ".join(cells)
         if "paired" in res:
-            p = res["paired"]["all"] if k == "all" else res["paired"]["by_kind"][k]
+            p = row(res["paired"], k)
             line += f" | {p['diff']:+.1f} [{p['ci'][0]:+.1f}, {p['ci'][1]:+.1f}] ({p['p_value']:.2g})"
         print(line + " |")
     write_json(out / "grounding.json", res)

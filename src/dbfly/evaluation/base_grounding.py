@@ -97,11 +97,8 @@ def compare_bases(base_dirs: Sequence, n_boot: int = 2000, seed: int = 0, log=pr
     base_dirs = [str(b) for b in base_dirs]
     if not 1 <= len(base_dirs) <= 2:
         raise ValueError(f"give one base or two (to compare), got {len(base_dirs)}")
-    sets = []
-    for b in base_dirs:
-        settings, size = base_settings(b)
-        sets.append(heldout_questions(settings, size) + (settings,))
-    samples, views, _ = sets[0]
+    sets = [heldout_questions(*base_settings(b)) for b in base_dirs]
+    samples, views = sets[0]
     if len(sets) == 2:
         other = sets[1][0]
         diff = next((i for i, (x, y) in enumerate(zip(samples, other)) if _question_key(x) != _question_key(y)), None)
