@@ -32,6 +32,6 @@ hydra:
             job=full_grounded, job=full_conv_dense_target, job=full_conv_dense_dense,
             job=full_conv_dense_grounded_dagger, job=full_conv_dense_grounded_dagger2,
             job=full_conv_dense_grounded_dagger_teacher, job=full_conv_dense_grounded_dagger_x2,
-            job=full_frozen_vision, job=full_192px, job=full_pretrain_x4]
+            job=full_frozen_vision, job=full_192px, job=full_pretrain_x4, job=full_pretrain_x8]
     params:
       seed: 42,1,2

@@ -62,7 +62,7 @@ def test_every_job_composes(job):
     rounds = {"full_dagger": 1, "full_conv_dense_grounded_dagger": 1, "full_conv_dense_grounded_dagger2": 2,
               "full_conv_dense_grounded_dagger_teacher": 1, "full_conv_dense_grounded_dagger_wide": 1,
               "full_conv_dense_grounded_dagger_x2": 1, "full_frozen_vision": 1, "full_192px": 1,
-              "full_pretrain_x4": 1}
+              "full_pretrain_x4": 1, "full_pretrain_x8": 1}
     assert cfg.train.dagger_rounds == rounds.get(job, 0)
 
 
@@ -73,7 +73,7 @@ def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
                          "full_conv_dense_grounded_dagger", "full_conv_dense_grounded_dagger2",
                          "full_conv_dense_grounded_dagger_teacher", "full_conv_dense_grounded_dagger_wide",
                          "full_conv_dense_grounded_dagger_x2", "full_frozen_vision", "full_192px",
-                         "full_pretrain_x4"}
+                         "full_pretrain_x4", "full_pretrain_x8"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -192,7 +192,8 @@ def test_learner_levers_and_embedded_ablation_studies():
                          ("full_conv_dense_grounded_dagger_x2", {("train", "max_train_samples"): 16000,
                                                                   ("train", "dagger_episodes"): 256}),
                          ("full_192px", {("model", "image_size"): 192}),
-                         ("full_pretrain_x4", {("model", "pretrain", "worlds"): 480})):
+                         ("full_pretrain_x4", {("model", "pretrain", "worlds"): 480}),
+                         ("full_pretrain_x8", {("model", "pretrain", "worlds"): 960})):
         row, base = OmegaConf.to_container(compose_train([f"job={job}"]), resolve=False), copy.deepcopy(one)
         for (*groups, key), value in changed.items():
             r, b = row, base

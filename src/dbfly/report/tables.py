@@ -82,6 +82,8 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
         ("full_192px", "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, 192 px views", "levers"),
         ("full_pretrain_x4", "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round",
          "levers"),
+        ("full_pretrain_x8", "Conv + dense base pretrained on 8x the worlds, lr 1e-3, grounding terms, 1 DAgger round",
+         "levers"),
     ],
 }
 STUDY_TITLES = {
