@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from dbfly.evaluation.behaviour import approach, behaviour, collision_of, final_offset, true_directions
+from dbfly.evaluation.behaviour import approach, behaviour, collision_of, final_offset, stop_side, true_directions
 
 LEVEL = [0.0, 0.0, 0.0, 1.0]  # xyzw, yaw 0: body = NED
 
@@ -75,6 +75,7 @@ def test_cli_behaviour_reads_the_run_records(tmp_path):
     assert saved["approach"] == {"success": 1, "near_missed": 0, "passed_above": 1, "never_near": 0}
     assert "passed above 1 (median 20.0 m high)" in r.stdout
     assert saved["collisions"]["unrecorded"] == 1 and "collisions: target 0  object 0  obstacle 0  ground 0  unrecorded 1" in r.stdout
+    assert saved["wrong_stop_sides"] == {"ahead": 0, "beside": 0, "behind": 0} and "the target ahead 0, beside 0, behind 0" in r.stdout
     bad = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "behaviour", f"+runs=[{tmp_path / 'none'}]",
                           f"hydra.run.dir={out}"], capture_output=True, text=True)
     assert bad.returncode != 0 and "no records" in (bad.stderr + bad.stdout)
@@ -97,3 +98,22 @@ def test_collisions_by_what_was_hit_and_the_wrong_stops_by_hand():
     with pytest.raises(ValueError, match="2 collisions"):
         collision_of({**g, "sim_events": {"collision_ground": 1, "collision_object": 1}})
     assert math.isnan(behaviour([a])["wrong_stop_median_height"])
+    # heading north (yaw 0) at both wrong stops: w1's target due south (180 deg: flew past), w2's 3 m south and
+    # 4 m west (atan2(-4, -3) = -126.9 deg: to one side)
+    assert got["wrong_stop_sides"] == {"ahead": 0, "beside": 1, "behind": 1}
+
+
+def test_wrong_stop_sides_by_hand():
+    import math as m
+
+    def at(yaw_deg, target):  # a stop at the origin, heading yaw_deg (NED: 0 north, 90 east)
+        h = m.radians(yaw_deg) / 2
+        return {"positions": [[0.0, 0.0, -5.0]], "orientations": [[0.0, 0.0, m.sin(h), m.cos(h)]], "target": target}
+
+    assert stop_side(at(0, [20.0, 5.0, 0.0])) == "ahead"  # 14 deg right of the heading: stopped short
+    assert stop_side(at(0, [-20.0, 1.0, 0.0])) == "behind"  # 177 deg: flew past
+    assert stop_side(at(0, [1.0, -20.0, 0.0])) == "beside"  # 87 deg to the left
+    assert stop_side(at(90, [1.0, 20.0, 0.0])) == "ahead"  # heading east, the target east: 3 deg
+    assert stop_side(at(90, [20.0, 1.0, 0.0])) == "beside"  # heading east, the target north: 87 deg to the left
+    assert stop_side(at(180, [20.0, 0.0, 0.0])) == "behind"  # heading south, the target north
+    assert stop_side(at(0, [20.0, 20.0, 0.0])) == "ahead" and stop_side(at(0, [20.0, 20.5, 0.0])) == "beside"  # 45 deg

@@ -136,7 +136,8 @@ def behaviour(cfg: DictConfig, out):
             c = b["collisions"]
             print(f"{'':{len(run)}} {'':9s} collisions: " + "  ".join(f"{k} {v}" for k, v in c.items())
                   + f"  wrong stops {b['wrong_stops']} (median {b['wrong_stop_median_horizontal']:.1f} m away, "
-                  f"{b['wrong_stop_median_height']:.1f} m high)")
+                  f"{b['wrong_stop_median_height']:.1f} m high; the target "
+                  + ", ".join(f"{k} {v}" for k, v in b["wrong_stop_sides"].items()) + ")")
     write_json(out / "behaviour.json", res)
     return res
 

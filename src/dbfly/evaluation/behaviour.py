@@ -17,7 +17,9 @@ The success rate says whether it arrived; these say why not, for a VLM policy th
 - **collisions by what was hit** (the simulator's `collision_<kind>` flight event in the record's
   `sim_events`: target, object, obstacle, ground); a collision whose simulator names no kind (AirSim,
   records older than the event) is counted as `unrecorded`;
-- **wrong stops**: the median horizontal distance and height above the target at the stops that failed.
+- **wrong stops**: the median horizontal distance and height above the target at the stops that failed, and
+  where the target lay from the vehicle's heading there (STOP_SIDES): `ahead` (within 45 deg of it: it stopped
+  short), `beside` (45-135 deg: it went by to one side) or `behind` (beyond 135 deg: it flew past).
 
 Decisions without a target direction (variants without the field) are counted and left out.
 """
@@ -34,8 +36,9 @@ from ..geometry import world_to_body
 from ..sim.flight import COLLISION_KINDS
 from ..vocab import DIRECTIONS
 
-__all__ = ["true_directions", "approach", "collision_of", "final_offset", "behaviour"]
+__all__ = ["true_directions", "approach", "collision_of", "final_offset", "stop_side", "behaviour"]
 APPROACH = ("success", "near_missed", "passed_above", "never_near")
+STOP_SIDES = ("ahead", "beside", "behind")
 
 
 def true_directions(record: dict, steps: Iterable[int], thresholds=PAPER) -> list[str]:
@@ -82,18 +85,28 @@ def final_offset(record: dict) -> tuple[float, float]:
     return float(np.linalg.norm(d[:2])), float(-d[2])
 
 
+def stop_side(record: dict) -> str:
+    """Where the target lay from the heading at the last logged pose (STOP_SIDES), by its body-frame azimuth."""
+    r = np.asarray(world_to_body(np.asarray(record["target"], float), np.asarray(record["positions"][-1], float),
+                                 np.asarray(record["orientations"][-1], float)))
+    azimuth = abs(np.degrees(np.arctan2(r[1], r[0])))
+    return "ahead" if azimuth <= 45.0 else ("beside" if azimuth <= 135.0 else "behind")
+
+
 def behaviour(records: Iterable[dict], near_m: float = 10.0, thresholds=PAPER) -> dict:
     """Counts and shares over the records' decisions (see the module docstring)."""
     n = copied = prior_wrong = right = no_field = 0
     ends, stops, near = Counter(), 0, 0
     kinds, above = Counter({k: 0 for k in APPROACH}), []
     hits, wrong = Counter({k: 0 for k in COLLISION_KINDS + ("unrecorded",)}), []
+    sides = Counter({k: 0 for k in STOP_SIDES})
     for r in records:
         ends[r["end_reason"]] += 1
         if (hit := collision_of(r)) is not None:
             hits[hit] += 1
         if r["end_reason"] == "stop" and not r["success"]:
             wrong.append(final_offset(r))
+            sides[stop_side(r)] += 1
         kind, height = approach(r, near_m)
         kinds[kind] += 1
         if kind == "passed_above":
@@ -114,6 +127,6 @@ def behaviour(records: Iterable[dict], near_m: float = 10.0, thresholds=PAPER) -
             "right_where_prior_wrong": share(right, prior_wrong), "without_direction": no_field,
             "stops": stops, "stops_near": near, "near_m": float(near_m), "end_reasons": dict(ends),
             "approach": dict(kinds), "passed_above_median_height": float(np.median(above)) if above else float("nan"),
-            "collisions": dict(hits), "wrong_stops": len(wrong),
+            "collisions": dict(hits), "wrong_stops": len(wrong), "wrong_stop_sides": dict(sides),
             "wrong_stop_median_horizontal": float(np.median([w[0] for w in wrong])) if wrong else float("nan"),
             "wrong_stop_median_height": float(np.median([w[1] for w in wrong])) if wrong else float("nan")}
