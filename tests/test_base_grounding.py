@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from dbfly.evaluation.base_grounding import accuracy_with_interval, compare_bases, heldout_questions, paired_accuracy
-from dbfly.model.pretrain import answer_questions, ensure_pretrained_tiny, grounding_accuracy
+from dbfly.model.pretrain import ensure_pretrained_tiny
+from dbfly.model.pretrain_scoring import answer_questions, grounding_accuracy
 
 TINY_PRE = {"worlds": 2, "poses_per_world": 5, "questions_per_view": 2, "heldout_worlds": 1, "heldout_questions": 4,
             "epochs": 1, "batch_size": 4, "workers": 1}

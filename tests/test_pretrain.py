@@ -15,8 +15,8 @@ import pytest
 import yaml
 
 from dbfly.geometry import yaw_to_quat
-from dbfly.model.pretrain import (REPORT_FILE, _fields, ensure_pretrained_tiny, generate_vqa, grounding_accuracy,
-                                  pretrain_settings)
+from dbfly.model.pretrain import REPORT_FILE, ensure_pretrained_tiny, generate_vqa, pretrain_settings
+from dbfly.model.pretrain_scoring import _fields, grounding_accuracy
 from dbfly.model.pretrain_data import (NOT_VISIBLE, PRETRAIN_SEED_BASE, ViewFacts, answer, make_world_samples,
                                        object_facts, view_location, vocabulary, world_seed)
 from dbfly.sim.benchmark import WORLD_EXTENT, scene_specs

@@ -52,7 +52,7 @@ def answers_correct(base_dir, samples: Sequence, views: Sequence, batch_size: in
     import torch
 
     from ..model.loading import load_model_and_processor
-    from ..model.pretrain import answer_questions
+    from ..model.pretrain_scoring import answer_questions
 
     model, processor = load_model_and_processor(Path(base_dir), dtype="float32", device="cpu")
     with torch.no_grad():

@@ -27,7 +27,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections import Counter, defaultdict
+from collections import Counter
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -36,11 +36,11 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from .dense_grounding import DenseCollator, DenseGrounding
-from .pretrain_data import (KIND_SHARES, MAX_DISTANCE, QUESTION_KINDS, check_shares, make_world_samples, pretrain_messages,
-                            vocabulary)
+from .pretrain_data import KIND_SHARES, MAX_DISTANCE, check_shares, make_world_samples, pretrain_messages, vocabulary
+from .pretrain_scoring import answer_questions, grounding_accuracy
 
 __all__ = ["PRETRAIN_DEFAULTS", "pretrain_settings", "pretrain_hash", "generate_vqa", "VQADataset", "pretrain_model",
-           "grounding_accuracy", "ensure_pretrained_tiny", "REPORT_FILE"]
+           "ensure_pretrained_tiny", "REPORT_FILE"]
 
 FORMAT_VERSION = 1
 REPORT_FILE = "pretrain_report.json"
@@ -271,54 +271,6 @@ def _epoch(model, loader, opt, sched, step: int, total: int, curve: list, name: 
             log(f"pretrain {name} step {step}/{total} loss {curve[-1]['loss']:.4f} ({time.perf_counter() - t0:.0f} s)")
             run, run_dense = 0.0, 0.0
     return step
-
-
-@torch.no_grad()
-def answer_questions(model, processor, samples, views, batch_size: int = 32, max_new_tokens: int = 48) -> list[str]:
-    """Greedy answers (the policy's decoding) to the questions, batched with left padding."""
-    from .encoding import Collator, encode_example
-
-    tok = processor.tokenizer
-    collate = Collator(tok.pad_token_id, padding_side="left")
-    out: list[str] = []
-    for i in range(0, len(samples), batch_size):
-        chunk = samples[i:i + batch_size]
-        inputs = collate([encode_example(processor, pretrain_messages(s.question), list(views[s.key]), train=False)
-                          for s in chunk])
-        gen = model.generate(**inputs, max_new_tokens=max_new_tokens, do_sample=False)
-        out += [t.strip() for t in tok.batch_decode(gen[:, inputs["input_ids"].shape[1]:], skip_special_tokens=True)]
-    return out
-
-
-def _fields(kind: str, text: str) -> dict:
-    """The facts an answer states, for per-fact accuracy: the description's parts by name."""
-    if kind != "describe":
-        return {kind: text}
-    parts = [p.strip(" .") for p in text.split(";")]
-    if len(parts) != 5:
-        return {"direction": text, "where": text, "range": text, "near": text} if text != "not visible." else \
-            {k: "not visible" for k in ("direction", "where", "range", "near")}
-    return {"direction": parts[0], "where": f"{parts[1]}; {parts[2]}", "range": parts[3], "near": parts[4]}
-
-
-def grounding_accuracy(predicted: list[str], samples) -> dict:
-    """Exact-match accuracy per question kind and per fact of the description, against the
-    accuracy of always giving the kind's most common gold answer (the prior)."""
-    by_kind, prior = defaultdict(list), defaultdict(Counter)
-    facts = defaultdict(list)
-    for p, s in zip(predicted, samples):
-        by_kind[s.kind].append(p == s.answer)
-        prior[s.kind][s.answer] += 1
-        g, q = _fields(s.kind, s.answer), _fields(s.kind, p)
-        for name in g:
-            facts[name].append(q.get(name) == g[name])
-    report = {"questions": len(samples), "exact_match": float(np.mean([p == s.answer for p, s in zip(predicted, samples)]))
-              if samples else float("nan")}
-    report["by_kind"] = {k: {"n": len(v), "accuracy": float(np.mean(v)),
-                             "majority_answer_accuracy": prior[k].most_common(1)[0][1] / len(v)}
-                         for k, v in sorted(by_kind.items(), key=lambda kv: QUESTION_KINDS.index(kv[0]))}
-    report["by_fact"] = {k: {"n": len(v), "accuracy": float(np.mean(v))} for k, v in sorted(facts.items())}
-    return report
 
 
 # ----------------------------------------------------------------------------- the cached base
