@@ -6,6 +6,7 @@
 # over 3 seeds against recipe=grounded_dagger: +4.7 pp [+1.1, +8.7] overall SR pooled (p 0.022), Test UO and
 # Test US >= 18 % in every seed (reports/benchmarks/issue12_learner.md, thirteenth session). Its cost: the base
 # takes ~4x as long to build, once (34 min on a slow 2-core machine; model.pretrain.worlds=120 gives the old one).
+# A base on 8x the worlds (job=full_pretrain_x8) grounds better still but does not lift SR (-2.0 pp overall, p 0.42).
 # recipe=grounded_dagger (+10.9 pp over recipe=plain, p 2e-8) was the default before it.
 # Every row of a study (variants and baselines) gets it alike, so an ablation stays an ablation.
 # recipe=plain: the CPU-sized paper recipe without the stem, the grounding terms and DAgger (the first default).
