@@ -10,6 +10,8 @@
 # should lift held-out grounding by a smaller step (log-linear: ~+2 pp, "where" above its majority), and overall
 # SR by +1-3 pp over 3 seeds against job=full_pretrain_x4. If grounding rises and SR does not, more base compute
 # is no longer the lever; if neither moves, the base has saturated at this size.
+# Measured (fourteenth session, reports/benchmarks/issue12_learner.md): 58.9 min to build (an upper bound), held-out
+# exact match +3.7 pp over the 4x base (p 6e-5), overall SR -2.0 pp [-6.4, +2.4] (p 0.42, 3 seeds): not adopted.
 defaults:
   - full_pretrain_x4
 model:

@@ -41,14 +41,18 @@ APPROACH = ("success", "near_missed", "passed_above", "never_near")
 STOP_SIDES = ("ahead", "beside", "behind")
 
 
+def _target_in_body(record: dict, t: int) -> np.ndarray:
+    """r = R_t^T (p_target - p_t): the target in the body frame of logged pose t (PROTOCOL section 2)."""
+    return np.asarray(world_to_body(np.asarray(record["target"], float), np.asarray(record["positions"][t], float),
+                                    np.asarray(record["orientations"][t], float)))
+
+
 def true_directions(record: dict, steps: Iterable[int], thresholds=PAPER) -> list[str]:
     """The target direction the label rule gives at each step t of an episode record."""
     steps = list(steps)
     if not steps:
         return []
-    target = np.asarray(record["target"], float)
-    rel = np.stack([np.asarray(world_to_body(target, np.asarray(record["positions"][t], float),
-                                             np.asarray(record["orientations"][t], float))) for t in steps])
+    rel = np.stack([_target_in_body(record, t) for t in steps])
     return [DIRECTIONS[int(d)] for d in target_direction(rel, thresholds)]
 
 
@@ -87,8 +91,7 @@ def final_offset(record: dict) -> tuple[float, float]:
 
 def stop_side(record: dict) -> str:
     """Where the target lay from the heading at the last logged pose (STOP_SIDES), by its body-frame azimuth."""
-    r = np.asarray(world_to_body(np.asarray(record["target"], float), np.asarray(record["positions"][-1], float),
-                                 np.asarray(record["orientations"][-1], float)))
+    r = _target_in_body(record, -1)
     azimuth = abs(np.degrees(np.arctan2(r[1], r[0])))
     return "ahead" if azimuth <= 45.0 else ("beside" if azimuth <= 135.0 else "behind")
 
