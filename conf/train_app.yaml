@@ -7,7 +7,7 @@ defaults:
   - model: tiny
   - tracking: mlflow
   - _self_
-  # the model's default recipe, conf/recipe/<model>.yaml where it exists (tiny: grounded_dagger_x4pre; a real checkpoint
+  # the model's default recipe, conf/recipe/<model>.yaml where it exists (tiny: grounded_dagger_x4pre_dec1; a real checkpoint
   # has none); recipe=NAME picks another for every row of a study, recipe=plain the model's training config alone
   - optional recipe: ${model}
   - job: null  # a baseline or a lever of the full variant (conf/job); a variant row is variant=NAME

@@ -263,3 +263,48 @@ def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher):
                 assert np.linalg.norm(at - np.asarray(x["target"])) <= 10.0 or rd["teacher"].get("teacher_failed")
     else:
         assert "teacher" not in rd and taught == 0
+
+
+def _decimals_of(text: str) -> set[int]:
+    """The numbers of decimals printed in an answer's waypoints (after the "waypoints_body" key)."""
+    import re
+
+    return {len(m) for m in re.findall(r"-?\d+\.(\d+)", text.split('"waypoints_body"', 1)[1])}
+
+
+def test_relabelled_answers_keep_the_asked_decimals(train_eps):
+    """DAgger's relabelled states are serialized at the run's `decimals` (job=full_decimals1: 1), not the paper's 4."""
+    ep = episode(train_eps)
+    rec = record(ep, ep.positions[:4], ep.orientations[:4])
+    one, four = (relabel_round({ep.id: ep}, [rec], FULL, seed=0, states_per_episode=None, decimals=d) for d in (1, 4))
+    assert one.samples and [s.t for s in one.samples] == [s.t for s in four.samples]
+    for a, b in zip(one.samples, four.samples):
+        assert _decimals_of(a.answer) == {1} and _decimals_of(b.answer) == {4}
+        # the same plan: each 1-decimal waypoint is the 4-decimal one rounded (within half a unit of the last digit)
+        wa, wb = (np.array(json.loads(s.answer)["waypoints_body"]) for s in (a, b))
+        assert np.all(np.abs(wa - wb) <= 0.05 + 1e-9)
+
+
+def test_dbfly_train_at_one_decimal_decodes_and_relabels_at_one_decimal(tiny_bench, tmp_path):
+    """The top-level `decimals` reaches the grammar of constrained decoding in DAgger's flights and in evaluation."""
+    run = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}", "tracking=none",
+                        f"paths.cache_dir={tmp_path / 'cache'}", "++model.pretrain.enabled=false", "threads=1",
+                        "decimals=1", "train.max_train_samples=16", "train.prefetch_workers=1",
+                        "+trainer.max_steps=2", "train.batch_size=4", "train.val_fraction=0.25", "train.eval_splits=test",
+                        "eval.max_steps=2", "eval.rerun=none", "eval.progress=false", "trainer.enable_progress_bar=false",
+                        "train.dagger_rounds=1", "train.dagger_episodes=2", "train.dagger_states_per_episode=2",
+                        f"hydra.run.dir={run}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    texts = [d["raw_text"] for f in (run / "records" / "test.jsonl", run / "dagger" / "round_1" / "records" / "train.jsonl")
+             for line in f.read_text().splitlines() for d in json.loads(line)["decisions"]]
+    assert texts and all(_decimals_of(t) == {1} for t in texts)
+    assert json.loads((run / "config.json").read_text())["decimals"] == 1
+    # flown again, the job is decoded at its own decimals, not the invocation's default
+    again = tmp_path / "again"
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "reevaluate", f"+run={run}", f"data.root={tiny_bench}",
+                        "tracking=none", f"hydra.run.dir={again}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    texts = [d["raw_text"] for line in (again / "records" / "test.jsonl").read_text().splitlines()
+             for d in json.loads(line)["decisions"]]
+    assert texts and all(_decimals_of(t) == {1} for t in texts)

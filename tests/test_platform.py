@@ -62,7 +62,8 @@ def test_every_job_composes(job):
     rounds = {"full_dagger": 1, "full_conv_dense_grounded_dagger": 1, "full_conv_dense_grounded_dagger2": 2,
               "full_conv_dense_grounded_dagger_teacher": 1, "full_conv_dense_grounded_dagger_wide": 1,
               "full_conv_dense_grounded_dagger_x2": 1, "full_frozen_vision": 1, "full_192px": 1,
-              "full_pretrain_x4": 1, "full_pretrain_x8": 1}
+              "full_pretrain_x4": 1, "full_pretrain_x8": 1, "full_decimals1": 1,
+              "full_decimals1_x2": 1}
     assert cfg.train.dagger_rounds == rounds.get(job, 0)
 
 
@@ -73,7 +74,8 @@ def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
                          "full_conv_dense_grounded_dagger", "full_conv_dense_grounded_dagger2",
                          "full_conv_dense_grounded_dagger_teacher", "full_conv_dense_grounded_dagger_wide",
                          "full_conv_dense_grounded_dagger_x2", "full_frozen_vision", "full_192px",
-                         "full_pretrain_x4", "full_pretrain_x8"}
+                         "full_pretrain_x4", "full_pretrain_x8", "full_decimals1",
+                         "full_decimals1_x2"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -102,9 +104,9 @@ def test_each_app_has_only_its_own_keys():
     assert {"format", "stats", "preview", "benchmark"} <= set(data) and "bench" not in data
     assert "bench" in bench and not {"format", "stats", "preview", "benchmark", "train", "model"} & set(bench)
     # model=tiny selects its training config (train=tiny: the paper's with a CPU-sized schedule) and its default
-    # recipe (grounded_dagger on the 4x-pretrained base, at lr 1e-3); recipe=plain is that config alone; other models
+    # recipe (grounded_dagger on the 4x-pretrained base, at lr 1e-3, 1 decimal); recipe=plain is that config alone; other models
     # train by the paper's
-    assert train.train.lr == 1.0e-3 and train.recipe_name == "grounded_dagger_x4pre" and train.train.weight_decay == 0.0
+    assert train.train.lr == 1.0e-3 and train.recipe_name == "grounded_dagger_x4pre_dec1" and train.train.weight_decay == 0.0
     assert compose_train(["recipe=plain"]).train.lr == 3.0e-3
     assert compose_train(["model=qwen3vl_8b", "model.path=/ckpt"]).train.lr == 1.0e-4
 
@@ -210,6 +212,21 @@ def test_learner_levers_and_embedded_ablation_studies():
     assert row.pop("job_name") == "full_frozen_vision" and base.pop("job_name")
     row.pop("hydra", None), base.pop("hydra", None)
     assert row == base
+    # the 1-decimal row is the 4x-pretraining row (the default recipe) with the answers' decimals alone
+    row, base = (OmegaConf.to_container(compose_train([f"job={j}"]), resolve=False)
+                 for j in ("full_decimals1", "full_pretrain_x4"))
+    assert row.pop("decimals") == 1 and base.pop("decimals") == 4
+    assert row.pop("job_name") == "full_decimals1" and base.pop("job_name") == "full_pretrain_x4"
+    row.pop("hydra", None), base.pop("hydra", None)
+    assert row == base
+    # its doubled row: the 1-decimal row with the two budgets of the first doubled row, and nothing else
+    row, base = (OmegaConf.to_container(compose_train([f"job={j}"]), resolve=False)
+                 for j in ("full_decimals1_x2", "full_decimals1"))
+    assert (row["train"].pop("max_train_samples"), row["train"].pop("dagger_episodes")) == (16000, 256)
+    assert (base["train"].pop("max_train_samples"), base["train"].pop("dagger_episodes")) == (8000, 128)
+    assert row.pop("job_name") == "full_decimals1_x2" and base.pop("job_name") == "full_decimals1"
+    row.pop("hydra", None), base.pop("hydra", None)
+    assert row == base
     # the committed study file of the ablation under that recipe is the command-line switch, key by key
     from omegaconf import OmegaConf
 
@@ -308,19 +325,25 @@ def _config_dict(cfg) -> dict:
 
 
 def test_the_tiny_default_is_the_measured_dagger_row():
-    """The tiny model's default recipe is job=full_pretrain_x4's settings, key by key (the row measured over 3 seeds
-    in reports/benchmarks/issue12_learner.md), whichever way it is asked for; recipe=grounded_dagger is the same
-    on the 120-world base (job=full_conv_dense_grounded_dagger)."""
-    default, row = _config_dict(compose_train([])), _config_dict(compose_train(["job=full_pretrain_x4"]))
-    assert default.pop("recipe_name") == "grounded_dagger_x4pre" and row.pop("recipe_name") == "plain"
-    assert default.pop("job_name") == "${variant.name}" and row.pop("job_name") == "full_pretrain_x4"
+    """The tiny model's default recipe is job=full_decimals1's settings, key by key (the row measured over 3 seeds
+    in reports/benchmarks/issue12_learner.md), whichever way it is asked for; recipe=grounded_dagger_x4pre is the
+    same at 4 decimals (job=full_pretrain_x4), and recipe=grounded_dagger that on the 120-world base
+    (job=full_conv_dense_grounded_dagger)."""
+    default, row = _config_dict(compose_train([])), _config_dict(compose_train(["job=full_decimals1"]))
+    assert default.pop("recipe_name") == "grounded_dagger_x4pre_dec1" and row.pop("recipe_name") == "plain"
+    assert default.pop("job_name") == "${variant.name}" and row.pop("job_name") == "full_decimals1"
     assert default.pop("recipe_model") == "tiny" and "recipe_model" not in row  # dbfly-train refuses it for a real model
     assert default == row
     assert compose_train([]).hydra.runtime.choices.recipe == "tiny"  # selected by the model's name
-    explicit = _config_dict(compose_train(["recipe=grounded_dagger_x4pre"]))
-    assert explicit == {**default, "recipe_name": "grounded_dagger_x4pre", "job_name": "${variant.name}",
+    explicit = _config_dict(compose_train(["recipe=grounded_dagger_x4pre_dec1"]))
+    assert explicit == {**default, "recipe_name": "grounded_dagger_x4pre_dec1", "job_name": "${variant.name}",
                         "recipe_model": "tiny"}
+    four = _config_dict(compose_train(["recipe=grounded_dagger_x4pre"]))
+    assert four.pop("decimals") == 4 and default.pop("decimals") == 1
+    assert {**four, "recipe_name": None} == {**default, "recipe_name": None, "recipe_model": "tiny",
+                                             "job_name": "${variant.name}"}
     older = _config_dict(compose_train(["recipe=grounded_dagger"]))
+    assert older.pop("decimals") == 4
     assert older["model"]["pretrain"].pop("worlds") == 120 and default["model"]["pretrain"].pop("worlds") == 480
     assert {**older, "recipe_name": None} == {**default, "recipe_name": None, "recipe_model": "tiny",
                                               "job_name": "${variant.name}"}
@@ -358,9 +381,9 @@ def test_each_lever_keeps_the_recipe_it_was_measured_under(job):
 
 def test_baselines_follow_the_rows_recipe_and_studies_pin_theirs():
     for job in ("random", "fixed", "expert", "zero_shot"):
-        assert compose_train([f"job={job}"]).recipe_name == "grounded_dagger_x4pre"
+        assert compose_train([f"job={job}"]).recipe_name == "grounded_dagger_x4pre_dec1"
         assert compose_train([f"job={job}", "recipe=plain"]).recipe_name == "plain"
-    assert compose_train(["experiment=embedded_ablation"]).recipe_name == "grounded_dagger_x4pre"  # the default recipe
+    assert compose_train(["experiment=embedded_ablation"]).recipe_name == "grounded_dagger_x4pre_dec1"  # the default
     levers = compose_train(["experiment=learner_levers"])
     assert levers.recipe_name == "plain" and levers.train.lr == 3e-3  # its variant=full row: the old default
     assert compose_train(["experiment=learner_levers", "recipe=grounded_dagger"]).recipe_name == "grounded_dagger"

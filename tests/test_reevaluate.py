@@ -79,8 +79,10 @@ def test_reevaluating_on_another_benchmark_equals_evaluating_the_exported_model(
     r = cli("eval", "reevaluate", f"+run={run}", f"data.root={other}", "data.split=unobject", "tracking=none",
             f"hydra.run.dir={tmp_path / 'again'}")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
-    # the second path: dbfly-eval of the exported model as the job's variant, seed and eval settings
-    r = cli("eval", "policy=vlm", f"model.path={run / 'model'}", "variant=full", "seed=7", f"data.root={other}",
+    # the second path: dbfly-eval of the exported model as the job's variant, seed, recipe (its answers' decimals)
+    # and eval settings
+    r = cli("eval", "policy=vlm", f"model.path={run / 'model'}", "variant=full", "seed=7", "recipe=plain",
+            f"data.root={other}",
             "data.split=unobject", "eval.max_steps=2", "eval.rerun=none", "eval.progress=false", "tracking=none",
             f"hydra.run.dir={tmp_path / 'direct'}")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]

@@ -85,7 +85,11 @@ def test_learner_levers_study_has_no_paper_cells():
                              "Conv + dense base, lr 1e-3, target term, 1 DAgger round, vision tower frozen",
                              "Conv + dense base, lr 1e-3, grounding terms, 1 DAgger round, 192 px views",
                              "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round",
-                             "Conv + dense base pretrained on 8x the worlds, lr 1e-3, grounding terms, 1 DAgger round"]
+                             "Conv + dense base pretrained on 8x the worlds, lr 1e-3, grounding terms, 1 DAgger round",
+                             "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round, "
+                             "waypoints to 1 decimal",
+                             "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round, "
+                             "waypoints to 1 decimal, 2x samples and flights"]
     assert t.loc["Random-init tiny model", ("test", "SR", "ours")] == 4.0
     assert t.loc["Pretrained tiny base (recipe=plain)", ("test", "SR", "ours")] == pytest.approx(50.0)
     assert t.loc[:, (slice(None), slice(None), "paper")].isna().all().all()

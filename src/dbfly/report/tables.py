@@ -84,6 +84,10 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
          "levers"),
         ("full_pretrain_x8", "Conv + dense base pretrained on 8x the worlds, lr 1e-3, grounding terms, 1 DAgger round",
          "levers"),
+        ("full_decimals1", "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round, "
+         "waypoints to 1 decimal", "levers"),
+        ("full_decimals1_x2", "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round, "
+         "waypoints to 1 decimal, 2x samples and flights", "levers"),
     ],
 }
 STUDY_TITLES = {

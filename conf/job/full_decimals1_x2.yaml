@@ -1,0 +1,17 @@
+# @package _global_
+# job=full_decimals1 (the tiny default recipe, recipe=grounded_dagger_x4pre_dec1) with every fine-tuning budget
+# doubled, as job=full_conv_dense_grounded_dagger_x2 doubled the 120-world recipe: 16,000 expert samples in the
+# same 2 + 1 passes, and a DAgger round of 256 flights. About twice a job's time, so over the issue's 10-minute
+# budget: a point on the default's learning curve, not a default.
+# Hypothesis, written before the run (fifteenth session): on the 120-world base the doubling gave +2.9 pp overall
+# SR on the small benchmark (p 0.18) and +3.6 pp on the embedded one (p 0.001). The 1-decimal default's failures
+# are now mostly wrong stops (270 of its 450 test episodes) and flights that never come within 10 m (249), both
+# decided on the model's own states, which a larger aggregate covers. Expect +3-5 pp overall against
+# job=full_decimals1 over 3 seeds, Test SR ~26-28 %: if it reaches 30 %, the issue's target is a matter of step
+# speed at this recipe; if it gains nothing, the default is limited by the model, not by its compute.
+defaults:
+  - full_decimals1
+train:
+  max_train_samples: 16000
+  dagger_episodes: 256
+job_name: full_decimals1_x2
