@@ -300,6 +300,13 @@ def test_dbfly_train_at_one_decimal_decodes_and_relabels_at_one_decimal(tiny_ben
              for line in f.read_text().splitlines() for d in json.loads(line)["decisions"]]
     assert texts and all(_decimals_of(t) == {1} for t in texts)
     assert json.loads((run / "config.json").read_text())["decimals"] == 1
+    assert json.loads((run / "model" / "dbfly_answer.json").read_text()) == {"decimals": 1}  # recorded with the weights
+    # decoded at the paper's 4 decimals, the exported model is refused by name, not silently forced into them
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "policy=vlm", f"model.path={run / 'model'}", "decimals=4",
+                        f"data.root={tiny_bench}", "data.split=test", "tracking=none", f"hydra.run.dir={tmp_path / 'four'}"],
+                       capture_output=True, text=True)
+    assert r.returncode != 0 and "trained to answer with 1 decimals" in r.stderr + r.stdout
+    assert not (tmp_path / "four" / "records").exists()
     # flown again, the job is decoded at its own decimals, not the invocation's default
     again = tmp_path / "again"
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "reevaluate", f"+run={run}", f"data.root={tiny_bench}",

@@ -304,6 +304,9 @@ def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "merge", *base, f"+adapter={adapter}", f"+out={merged}",
                         f"hydra.run.dir={tmp_path / 'merge'}"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]
+    # the adapter's trained answer format (recipe=plain: the paper's 4 decimals) goes with the merged weights
+    assert json.loads((adapter / "dbfly_answer.json").read_text()) == json.loads((merged / "dbfly_answer.json").read_text()) \
+        == {"decimals": 4}
     # the merged model equals base + adapter
     from peft import PeftModel
 
@@ -321,7 +324,7 @@ def test_lora_adapter_merge_and_release_evaluation(tiny_bench, tmp_path):
     # and the adapter is no identity: two LoRA steps at lr 3e-3 move the logits far beyond that tolerance
     change = float((merged_logits - base_logits).abs().max())
     assert change > 1e-2, change
-    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "policy=vlm", f"model.path={merged}", "deliberation=release",
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "tracking=none", "policy=vlm", f"model.path={merged}", "recipe=plain", "deliberation=release",
                         "data.split=test", f"data.root={tiny_bench}", "eval.max_steps=1", "eval.rerun=none",
                         "eval.progress=false", f"hydra.run.dir={tmp_path / 'eval'}"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr[-3000:]

@@ -18,11 +18,15 @@ from ..vocab import resolve_splits
 from .common import check_recipe_model, install_renderer, log, run_dir, run_hydra, sampling_seed, split_command, write_json
 
 
-def export_weights(module, processor, out: Path, finetune: str) -> Path:
-    """LoRA: the adapter with save_pretrained; full fine-tuning: the whole model + processor."""
+def export_weights(module, processor, out: Path, finetune: str, decimals: int) -> Path:
+    """LoRA: the adapter with save_pretrained; full fine-tuning: the whole model + processor; and the answers'
+    decimals it was trained at (model/answer_format.py)."""
+    from ..model.answer_format import write_answer_format
+
     target = out / ("adapter" if finetune == "lora" else "model")
     module.model.save_pretrained(target)
     processor.save_pretrained(target)
+    write_answer_format(target, decimals)
     return target
 
 
@@ -135,7 +139,7 @@ def train_step(cfg: DictConfig, out: Path, summary: dict, logger=None):
 
         s["dagger"] = run_dagger(cfg, out, policy, module, dm, dagger, logger)
     module.drop_grounding()  # the auxiliary heads are training-only: the exported model is plain
-    s["weights"] = str(export_weights(module, processor, out, cfg.model.finetune))
+    s["weights"] = str(export_weights(module, processor, out, cfg.model.finetune, int(cfg.decimals)))
     summary.update(s, trained=True)
     return policy
 
@@ -229,6 +233,7 @@ def cmd_merge(cfg: DictConfig) -> Path:
     """Merge a LoRA adapter into the base model and save a deployable checkpoint."""
     from peft import PeftModel
 
+    from ..model.answer_format import read_answer_format, write_answer_format
     from ..model.factory import load
 
     if not cfg.get("adapter") or not cfg.get("out"):
@@ -238,6 +243,9 @@ def cmd_merge(cfg: DictConfig) -> Path:
     out = Path(cfg.out)
     merged.save_pretrained(out)
     processor.save_pretrained(out)
+    fmt = read_answer_format(cfg.adapter)  # the adapter's trained answer format goes with the merged weights
+    if fmt is not None:
+        write_answer_format(out, fmt["decimals"])
     print(f"merged checkpoint written to {out}")
     return out
 

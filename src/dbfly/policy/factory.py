@@ -4,6 +4,7 @@ from __future__ import annotations
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from ..model.answer_format import check_answer_format
 from ..model.factory import load, view_size
 from ..variants import variant_from_config
 
@@ -13,6 +14,9 @@ def vlm_policy(cfg: DictConfig, model=None, processor=None, variant=None):
     from .vlm import VLMPolicy
 
     if model is None:
+        trained = cfg.policy.get("adapter") or cfg.model.get("path")
+        if trained:  # a fine-tuned model is decoded at the decimals it was trained to print
+            check_answer_format(trained, int(cfg.decimals))
         model, processor = load(cfg, cfg.policy.get("adapter"))
     return VLMPolicy(model, processor, variant or variant_from_config(cfg.variant), image_size=view_size(cfg),
                      decoding=cfg.policy.decoding, max_new_tokens=int(cfg.policy.max_new_tokens),
