@@ -9,6 +9,8 @@
 # decided on the model's own states, which a larger aggregate covers. Expect +3-5 pp overall against
 # job=full_decimals1 over 3 seeds, Test SR ~26-28 %: if it reaches 30 %, the issue's target is a matter of step
 # speed at this recipe; if it gains nothing, the default is limited by the model, not by its compute.
+# Measured (fifteenth session, reports/benchmarks/issue12_learner.md): overall SR +3.3 pp [-0.7, +7.6] (p 0.16),
+# Test SR 22.7 % as the default's (30 / 18 / 20), 24-28 min a job: not resolved, and not the way to 30 %.
 defaults:
   - full_decimals1
 train:
