@@ -12,6 +12,8 @@
 # decision and the waypoints' meaningful digits more of the gradient: overall SR +0-4 pp over 3 seeds against
 # the default (outputs of job=full_pretrain_x4). The flights themselves change by at most 0.05 m a waypoint.
 # If SR does not move, the digits were never what limited the learner, and the shorter job is still a speed lever.
+# Measured (fifteenth session, reports/benchmarks/issue12_learner.md): overall SR +5.1 pp [+1.1, +9.1] (p 0.025),
+# Test SR 24 / 22 / 22 %, 0.90x a job's time on the same machine: adopted (recipe=grounded_dagger_x4pre_dec1).
 defaults:
   - full_pretrain_x4
 decimals: 1
