@@ -88,6 +88,10 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
          "waypoints to 1 decimal", "levers"),
         ("full_decimals1_x2", "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round, "
          "waypoints to 1 decimal, 2x samples and flights", "levers"),
+        ("full_decimals1_teacher", "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, "
+         "1 DAgger round, waypoints to 1 decimal, teacher step after a wrong stop", "levers"),
+        ("full_decimals1_dw10", "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, "
+         "1 DAgger round, waypoints to 1 decimal, decision weight 10", "levers"),
     ],
 }
 STUDY_TITLES = {
