@@ -9,6 +9,9 @@
 # into reading the target's direction and nearness from the views: overall SR +0-4 pp over 3 seeds against
 # job=full_decimals1, at the same time a job. If SR falls, the waypoints' share is what the 1-decimal gain came
 # from, and the weight should go the other way.
+# Measured (sixteenth session, reports/benchmarks/issue12_learner.md): overall SR -7.6 pp [-11.8, -3.6]
+# (p 0.0004), Test SR 20 / 4 / 22 %; the prior copied in 73 % of decisions against 64 %, fewer stops and more
+# collisions: a resolved loss, not adopted.
 defaults:
   - full_decimals1
 train:

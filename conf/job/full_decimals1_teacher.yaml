@@ -9,6 +9,8 @@
 # flying on yields the learner's own states between there and the target, relabelled "stop: no" and, near the
 # target, "stop: yes". Expect fewer wrong stops and overall SR +0-4 pp over 3 seeds against job=full_decimals1
 # (outputs of the fifteenth session), at ~1 min more a job (longer round flights, a larger aggregate).
+# Measured (sixteenth session, reports/benchmarks/issue12_learner.md): overall SR -0.9 pp [-4.9, +2.9] (p 0.74),
+# Test SR 18 / 24 / 32 %; wrong stops 272 against 270 of 450: no effect on the stop, not adopted.
 defaults:
   - full_decimals1
 train:
