@@ -10,6 +10,9 @@
 # Three times its weight should make the lookup, and so the direction where the prior is wrong, read the views
 # more: overall SR +0-4 pp over 3 seeds against job=full_decimals1, at the same time a job. If the direction
 # reading rises and SR does not, the lookup is not what the answer's decisions use.
+# Measured (sixteenth session, reports/benchmarks/issue12_learner.md): overall SR -13.3 pp [-17.3, -9.3]
+# (p 2e-10), Test SR 12 / 0 / 14 %; the direction right in 9 % of the decisions where the prior is wrong against
+# 26 %, 131 collisions against 30: a resolved loss, not adopted.
 defaults:
   - full_decimals1
 train:
