@@ -263,6 +263,10 @@ def test_recipe_line_names_the_rows_training():
     assert r"Recipe of every row: grounded\_dagger." in next(ln for ln in tex.splitlines() if ln.startswith(r"\caption"))
     both = {"wo_vgsd": "default", "full": "grounded_dagger"}
     assert recipe_note(both, table.attrs["keys"]) == "Recipes by row: wo_vgsd (default), full (grounded_dagger)."
+    # a row run as a job file (a lever, a baseline) is that file on top of the recipe, and the line says how many
+    levers = {"full": "plain", "full_decimals1_tw3": "plain", "full_decimals1": "plain"}
+    assert recipe_note(levers, list(levers)) == ("Recipe of every row: plain. Rows run as a job (2 of 3) set their "
+                                                 "job file's settings on top of their recipe (conf/job/<row>.yaml).")
     assert recipe_note(both, []) == "" and recipe_note(None, table.attrs["keys"]) == ""
 
 

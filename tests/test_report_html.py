@@ -84,8 +84,11 @@ def test_index_html_is_self_contained(report):
     assert "<script" not in page and "http://" not in page and "https://" not in page
     assert page.count('src="data:image/png;base64,') == 2  # SR/SPL bars and the study's trajectories
     # each row's training recipe from its runs' config.json (none recorded: the model's default)
-    line = "Recipes by row: random (default), full (grounded_dagger)."
-    assert f'<p class="recipe">{line}</p>' in page
+    # random is a job file (conf/job/random.yaml), full a variant: 1 of the 2 rows is run as a job
+    line = ("Recipes by row: random (default), full (grounded_dagger). Rows run as a job (1 of 2) set their job file's "
+            "settings on top of their recipe (conf/job/<row>.yaml).")
+    escaped = line.replace("'", "&#x27;").replace("<", "&lt;").replace(">", "&gt;")  # the page's HTML text
+    assert f'<p class="recipe">{escaped}</p>' in page
     assert line in (report / "out" / "table2_comparison" / "table2_comparison.md").read_text()
     assert json.loads((report / "out" / "sweep" / "report.json").read_text())["recipes"] == {
         "full": "grounded_dagger", "random": "default"}

@@ -68,15 +68,22 @@ def legend(study: str, rows: list[Row] | None = None) -> str:
     return " ".join(x for x in (head, cells, eps) if x)
 
 
+JOB_DIR = Path(__file__).resolve().parents[1] / "conf" / "job"
+
+
 def recipe_note(recipes: dict[str, str] | None, keys) -> str:
-    """The training recipe of the study's rows: one name when they share it, else per row."""
+    """The training recipe of the study's rows: one name when they share it, else per row. A row run as a job
+    (job=<row>, e.g. a lever) sets its job file's settings on top of the recipe, which the line says."""
     mine = {k: recipes[k] for k in keys if recipes and k in recipes}
     if not mine:
         return ""
     names = sorted(set(mine.values()))
+    jobs = [k for k in mine if (JOB_DIR / f"{k}.yaml").is_file()]
+    on_top = (f" Rows run as a job ({len(jobs)} of {len(mine)}) set their job file's settings on top of their recipe "
+              "(conf/job/<row>.yaml).") if jobs else ""
     if len(names) == 1:
-        return f"Recipe of every row: {names[0]}."
-    return "Recipes by row: " + ", ".join(f"{k} ({r})" for k, r in mine.items()) + "."
+        return f"Recipe of every row: {names[0]}.{on_top}"
+    return "Recipes by row: " + ", ".join(f"{k} ({r})" for k, r in mine.items()) + "." + on_top
 
 
 def _md_escape(s: str) -> str:
