@@ -37,6 +37,7 @@ hydra:
             job=full_conv_dense_grounded_dagger_teacher, job=full_conv_dense_grounded_dagger_x2,
             job=full_frozen_vision, job=full_192px, job=full_pretrain_x4, job=full_pretrain_x8,
             job=full_decimals1, job=full_decimals1_x2,
-            job=full_decimals1_teacher, job=full_decimals1_dw10, job=full_decimals1_tw3]
+            job=full_decimals1_teacher, job=full_decimals1_dw10, job=full_decimals1_tw3,
+            job=full_decimals1_dw2p5]
     params:
       seed: 42,1,2
