@@ -38,6 +38,6 @@ hydra:
             job=full_frozen_vision, job=full_192px, job=full_pretrain_x4, job=full_pretrain_x8,
             job=full_decimals1, job=full_decimals1_x2,
             job=full_decimals1_teacher, job=full_decimals1_dw10, job=full_decimals1_tw3,
-            job=full_decimals1_dw2p5]
+            job=full_decimals1_dw2p5, job=full_decimals1_prior50]
     params:
       seed: 42,1,2

@@ -218,8 +218,8 @@ def test_settings_are_validated_with_the_key_named():
     assert dagger_settings({"dagger_states_per_episode": None, "dagger_max_samples": 0}).max_samples == 0
 
 
-@pytest.mark.parametrize("teacher", [False, True])
-def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher):
+@pytest.mark.parametrize("teacher, dropout", [(False, 0.0), (True, 0.5)])  # the second also drops priors
+def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher, dropout):
     run = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}", "tracking=none",
                         f"paths.cache_dir={tmp_path / 'cache'}", "++model.pretrain.enabled=false", "threads=1",
@@ -228,7 +228,8 @@ def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher):
                         "eval.max_steps=3", "eval.rerun=none", "eval.progress=false", "trainer.enable_progress_bar=false",
                         "trainer.log_every_n_steps=1",
                         "train.dagger_rounds=1", "train.dagger_episodes=3", "train.dagger_states_per_episode=3",
-                        f"train.dagger_teacher_stop={str(teacher).lower()}", f"hydra.run.dir={run}"],
+                        f"train.dagger_teacher_stop={str(teacher).lower()}", f"train.prior_dropout={dropout}",
+                        f"hydra.run.dir={run}"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     summary = json.loads((run / "train_summary.json").read_text())
@@ -263,6 +264,12 @@ def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher):
                 assert np.linalg.norm(at - np.asarray(x["target"])) <= 10.0 or rd["teacher"].get("teacher_failed")
     else:
         assert "teacher" not in rd and taught == 0
+    # train.prior_dropout: the expert samples' and the round's new samples' prompts alike, each counted
+    if dropout:
+        assert summary["data"]["prior_dropout"]["replaced"] == round(dropout * 16)
+        assert rd["prior_dropout"]["samples"] == rd["added"] and rd["prior_dropout"]["replaced"] == round(dropout * rd["added"])
+    else:
+        assert "prior_dropout" not in summary["data"] and "prior_dropout" not in rd
 
 
 def _decimals_of(text: str) -> set[int]:

@@ -93,7 +93,8 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          meta_dir=cfg.data.meta_dir, max_length=t.max_length, decimals=int(cfg.decimals),
                          prefetch_workers=int(t.prefetch_workers), max_target_match_m=cfg.data.max_target_match_m,
                          sampling_seed=sampling_seed(cfg), grounding_block=block,
-                         expect_train_episodes=cfg.data.get("expect_train_episodes"))
+                         expect_train_episodes=cfg.data.get("expect_train_episodes"),
+                         prior_dropout=t.prior_dropout)
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing),
                          decision_weight=float(t.decision_weight), grounding=grounding,

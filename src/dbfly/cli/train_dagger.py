@@ -91,9 +91,14 @@ def run_dagger(cfg: DictConfig, out: Path, policy, module, dm, settings, logger=
         rs = limit_new_samples(rs, budget, int(cfg.seed), r)
         budget = None if budget is None else budget - len(rs.samples)
         write_json(rdir / "states.json", rs.states)  # every visited state chosen, and what became of it
+        shown, dropped = rs.samples, None
+        if dm.prior_dropout:  # the relabelled states' prompts too, as the expert samples' (train.prior_dropout)
+            from ..data.prior_dropout import drop_priors
+
+            shown, dropped = drop_priors(rs.samples, dm.prior_dropout, int(cfg.seed), salt=r)
         t2 = time.perf_counter()
         # DAgger samples join as they are: the variant's rebalancing stays on the expert set only
-        dm.train_set = dm.train_set.extended(*aggregate(dm.train_set.samples, dm.train_set.episodes, rs.samples,
+        dm.train_set = dm.train_set.extended(*aggregate(dm.train_set.samples, dm.train_set.episodes, shown,
                                                         rs.episodes))
         prefetch = dm.train_set.prefetch(dm.prefetch_workers) if dm.prefetch_workers > 0 else None  # the new states
         t3 = time.perf_counter()
@@ -103,6 +108,7 @@ def run_dagger(cfg: DictConfig, out: Path, policy, module, dm, settings, logger=
                "end_reasons": dict(metrics.get("end_reasons") or {}),
                "decisions": metrics.get("decisions"),
                **({"teacher": dict(flying.stats)} if flying is not policy else {}),
+               **({"prior_dropout": dropped} if dropped is not None else {}),
                **rs.report(), "aggregate_samples": len(dm.train_set), **fit,
                **({"prefetch": prefetch} if prefetch is not None else {}),
                "seconds": {"fly": round(t1 - t0, 2), "relabel": round(t2 - t1, 2), "render": round(t3 - t2, 2),

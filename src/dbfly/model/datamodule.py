@@ -207,8 +207,11 @@ class DBFlyDataModule(L.LightningDataModule):
                  num_workers: int = 0, skip_invalid: bool = False, meta_dir=None, max_length: int | None = None,
                  decimals: int = 4, prefetch_workers: int = 0,
                  max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M, sampling_seed: int | None = None,
-                 grounding_block: int = 0, expect_train_episodes: int | None = None):
+                 grounding_block: int = 0, expect_train_episodes: int | None = None, prior_dropout: float = 0.0):
         super().__init__()
+        from ..data.prior_dropout import check_prior_dropout
+
+        self.prior_dropout = check_prior_dropout(prior_dropout)  # train.prior_dropout: training prompts only
         self.expect_train_episodes = expect_train_episodes  # data.expect_train_episodes: None = any train split
         self.grounding_block = int(grounding_block)  # > 0: examples carry grounding labels (train.grounding)
         # seed: the training's (shuffle order); sampling_seed: the data's (rebalancing, validation slice,
@@ -242,13 +245,20 @@ class DBFlyDataModule(L.LightningDataModule):
             capped["val"] = len(val) - int(self.max_val_samples)
             val = sorted(rng.choice(val, size=int(self.max_val_samples), replace=False).tolist())
         self.sample_set = ss
-        self.train_set = SampleDataset([ss.samples[i] for i in train], eps, self.processor, self.variant,
+        train_samples = [ss.samples[i] for i in train]
+        if self.prior_dropout:  # a share of the training prompts show another prior (validation keeps the true one)
+            from ..data.prior_dropout import drop_priors
+
+            train_samples, dropped = drop_priors(train_samples, self.prior_dropout, k["sampling_seed"])
+        self.train_set = SampleDataset(train_samples, eps, self.processor, self.variant,
                                        self.image_size, self.max_length, grounding_block=self.grounding_block)
         self.val_set = SampleDataset([ss.samples[i] for i in val], eps, self.processor, self.variant,
                                      self.image_size, self.max_length, grounding_block=self.grounding_block)
         self.val_episode_ids = sorted({ss.samples[i].episode_id for i in plan.val})
         self.report = dict(ss.report(), train_samples=len(train), val_samples=len(val), capped=capped,
                            val_episodes=self.val_episode_ids, load_report=eps.report.as_dict())
+        if self.prior_dropout:
+            self.report["prior_dropout"] = dropped
         if self.prefetch_workers > 0:  # every view in memory before the first step (CPU-sized runs)
             self.report["prefetch"] = {"train": self.train_set.prefetch(self.prefetch_workers),
                                        "val": self.val_set.prefetch(self.prefetch_workers)}
