@@ -9,6 +9,9 @@
 # the direction token. Expected: overall SR +0-4 pp over 3 seeds against job=full_decimals1, the prior copied
 # less, at the same time a job. The risk is the stop: weight 5 was chosen (4-decimal plain recipe) because at
 # weight 1 most runs never learnt to stop; if the stops fall away here, the weight is bounded from both sides.
+# Measured (seventeenth session, reports/benchmarks/issue12_learner.md): overall SR -4.2 pp [-8.2, -0.2] (p 0.042),
+# Test SR 16 / 12 / 20 %; the prior copied in 70.6 % of decisions against 64.2 %, right where it is wrong 16.7 %
+# against 25.7 %: a loss, as the weight 10's (same shape), not adopted. The weight is bounded from both sides.
 defaults:
   - full_decimals1
 train:
