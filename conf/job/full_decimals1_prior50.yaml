@@ -11,6 +11,9 @@
 # grounds weakly (held-out 'where is it' 29 %, majority 26 %), so where the views cannot tell, the learner loses
 # the prior's help too (at the first steps the prior is the target's direction), and SR falls. A fall would say
 # the prior is worth more to this learner than the copying costs it.
+# Measured (seventeenth session, reports/benchmarks/issue12_learner.md): overall SR -1.6 pp [-5.3, +2.2] (p 0.51),
+# Test SR 22 / 24 / 16 %; right where the prior is wrong 21.7 % against 25.7 %: no effect, and not through the views
+# (the learner does not read the direction from them more when the prior tells nothing). Not adopted.
 defaults:
   - full_decimals1
 train:
