@@ -59,3 +59,44 @@ def test_cli_compare_takes_lists(runs, tmp_path):
     saved = json.loads((tmp_path / "comparison.json").read_text())
     assert saved["a"] == runs["expert"] and saved["splits"]["overall"]["SR"]["N"] == 20
     assert "overall   N=  20" in r.stdout
+    # two seeds: the seed-level lines and their numbers, as seed_level_sr gives them
+    from dbfly.evaluation.seed_level import seed_level_sr
+
+    lv = seed_level_sr(runs["expert"], runs["random"])
+    assert set(saved["seed_level"]) == set(lv) == {"test", "unobject", "overall"}
+    assert saved["seed_level"]["overall"]["diffs"] == pytest.approx(lv["overall"]["diffs"])
+    assert "overall   seed level, 2 pairs:" in r.stdout and "smallest possible 0.5" in r.stdout
+
+
+def test_seed_level_statistics_by_hand():
+    from dbfly.evaluation.seed_level import seed_summary, sign_flip_p, t975
+
+    # diffs +6, -2, +2: mean 2, sd 4 (deviations 4, -4, 0), se 4 / sqrt(3), t_{0.975}(2) = 4.303
+    s = seed_summary([6.0, -2.0, 2.0])
+    half = 4.303 * 4.0 / 3 ** 0.5
+    assert s["mean"] == pytest.approx(2.0) and s["t_interval"] == pytest.approx([2.0 - half, 2.0 + half])
+    # sums of +-6 +-2 +-2 at least |6| in absolute value: 10, 6, 6 and their negatives, 6 of the 8
+    assert s["sign_flip_p"] == pytest.approx(6 / 8) and s["smallest_possible_p"] == pytest.approx(0.25)
+    assert sign_flip_p([3.0, 1.0, 2.0]) == pytest.approx(2 / 8)  # only all + and all - reach |6|
+    assert seed_summary([5.0])["t_interval"] is None and seed_summary([5.0])["sign_flip_p"] == 1.0
+    assert t975(2) == 4.303 and t975(30) == 2.042 and 1.96 < t975(200) < t975(31) < 2.042
+    with pytest.raises(ValueError, match="df >= 1"):
+        t975(0)
+
+
+def test_seed_level_is_one_sr_difference_per_run_pair(runs):
+    from dbfly.evaluation.seed_level import seed_level_sr
+
+    lv = seed_level_sr(runs["expert"], runs["random"])
+    for split in ("test", "unobject"):
+        diffs = []
+        for da, db in zip(runs["expert"], runs["random"]):
+            a, b = _successes(da, split), _successes(db, split)
+            diffs.append(100.0 * (sum(a.values()) - sum(b.values())) / len(a))
+        assert lv[split]["diffs"] == pytest.approx(diffs) and lv[split]["pairs"] == 2
+    per_pair = [100.0 * (sum(_successes(da, "test").values()) + sum(_successes(da, "unobject").values())
+                         - sum(_successes(db, "test").values()) - sum(_successes(db, "unobject").values())) / 10
+                for da, db in zip(runs["expert"], runs["random"])]
+    assert lv["overall"]["diffs"] == pytest.approx(per_pair)
+    with pytest.raises(ValueError, match="same number of runs"):
+        seed_level_sr(runs["expert"], runs["random"][:1])

@@ -101,8 +101,17 @@ def compare(cfg: DictConfig, out):
         sr = r["SR"]
         print(f"{split:9s} N={sr['N']:4d}  SR a-b = {sr['diff']:+.2f} pp  95% CI [{sr['ci'][0]:+.2f}, {sr['ci'][1]:+.2f}]"
               f"  only a: {sr['only_a']}  only b: {sr['only_b']}  McNemar p = {sr['p_value']:.3g}")
-    write_json(out / "comparison.json", {"a": a[0] if isinstance(cfg.a, str) else a,
-                                         "b": b[0] if isinstance(cfg.b, str) else b, "splits": res})
+    saved = {"a": a[0] if isinstance(cfg.a, str) else a, "b": b[0] if isinstance(cfg.b, str) else b, "splits": res}
+    if len(a) > 1:  # several seeds: each run pair is one unit too (the training seed's variance; seed_level.py)
+        from ..evaluation.seed_level import seed_level_sr
+
+        saved["seed_level"] = lv = seed_level_sr(a, b)
+        for split, s in lv.items():
+            print(f"{split:9s} seed level, {s['pairs']} pairs: SR a-b per pair "
+                  + ", ".join(f"{d:+.1f}" for d in s["diffs"])
+                  + f" pp; mean {s['mean']:+.2f}, 95% t-interval [{s['t_interval'][0]:+.2f}, {s['t_interval'][1]:+.2f}]"
+                  f"; sign-flip p = {s['sign_flip_p']:.3g} (smallest possible {s['smallest_possible_p']:.3g})")
+    write_json(out / "comparison.json", saved)
     return res
 
 

@@ -1,0 +1,74 @@
+"""The seed-level view of a comparison over seeds: one SR difference per run pair (a training seed).
+
+`dbfly-eval compare` pools every episode of every run pair into one paired test. That test sees the episodes'
+variance, not the training seed's: two trainings of one recipe at different seeds differ by more than their
+episodes' noise, so a pooled p-value can resolve a difference that another draw of seeds would not repeat. Here
+each pair is one unit: the mean of the pairs' differences, a Student-t interval over them (df = pairs - 1) and
+the exact sign-flip p-value (every assignment of signs to the pairs' differences; with n pairs it is never
+below 2 / 2**n, e.g. 0.25 for 3 seeds)."""
+from __future__ import annotations
+
+import itertools
+import math
+import statistics
+from typing import Sequence
+
+from ..vocab import EVAL_SPLITS
+from .metrics import load_records
+
+# two-sided 95 % quantiles of Student's t, t_{0.975}(df), df = 1..30
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
+         2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+
+
+def t975(df: int) -> float:
+    """t_{0.975}(df): the table to 30, then the normal quantile with its first Cornish-Fisher term."""
+    if df < 1:
+        raise ValueError(f"a t interval needs df >= 1, got {df}")
+    if df <= len(_T975):
+        return _T975[df - 1]
+    z = 1.959964
+    return z + (z**3 + z) / (4 * df)
+
+
+def sign_flip_p(diffs: Sequence[float]) -> float:
+    """Exact two-sided sign-flip p-value of mean(diffs) = 0: the share of the 2**n sign assignments whose |sum| is at
+    least the observed |sum|."""
+    d = [abs(float(x)) for x in diffs]
+    if not d:
+        raise ValueError("sign-flip test needs at least one difference")
+    observed = abs(sum(float(x) for x in diffs))
+    hits = sum(abs(sum(s * x for s, x in zip(signs, d))) >= observed - 1e-9
+               for signs in itertools.product((1, -1), repeat=len(d)))
+    return hits / 2 ** len(d)
+
+
+def seed_summary(diffs: Sequence[float]) -> dict:
+    """Mean of the pairs' differences, its t interval (None for one pair) and the sign-flip p-value."""
+    d = [float(x) for x in diffs]
+    m = statistics.fmean(d)
+    ci = None
+    if len(d) > 1:
+        half = t975(len(d) - 1) * statistics.stdev(d) / math.sqrt(len(d))
+        ci = [m - half, m + half]
+    return {"pairs": len(d), "diffs": d, "mean": m, "t_interval": ci, "sign_flip_p": sign_flip_p(d),
+            "smallest_possible_p": 2 / 2 ** len(d) if d else None}
+
+
+def _success_rate(records: Sequence[dict]) -> float:
+    return 100.0 * sum(bool(r["success"]) for r in records) / len(records)
+
+
+def seed_level_sr(a_dirs: Sequence[str], b_dirs: Sequence[str]) -> dict:
+    """{split: seed_summary of SR(a_k) - SR(b_k)} for the splits every run has, plus ``overall`` over the
+    evaluation splits (each pair's episodes pooled)."""
+    if len(a_dirs) != len(b_dirs) or not a_dirs:
+        raise ValueError(f"seed level: a and b need the same number of runs, got {len(a_dirs)} and {len(b_dirs)}")
+    pairs = [(load_records(a), load_records(b)) for a, b in zip(a_dirs, b_dirs)]
+    splits = sorted(set.intersection(*(set(ra) & set(rb) for ra, rb in pairs)))
+    out = {s: seed_summary([_success_rate(ra[s]) - _success_rate(rb[s]) for ra, rb in pairs]) for s in splits}
+    pooled = [s for s in EVAL_SPLITS if s in splits]
+    if len(pooled) > 1:
+        out["overall"] = seed_summary([_success_rate([r for s in pooled for r in ra[s]])
+                                       - _success_rate([r for s in pooled for r in rb[s]]) for ra, rb in pairs])
+    return out
