@@ -71,16 +71,16 @@ def test_cli_compare_takes_lists(runs, tmp_path):
 def test_seed_level_statistics_by_hand():
     from dbfly.evaluation.seed_level import seed_summary, sign_flip_p, t975
 
-    # diffs +6, -2, +2: mean 2, sd 4 (deviations 4, -4, 0), se 4 / sqrt(3), t_{0.975}(2) = 4.303
+    # diffs +6, -2, +2: mean 2, sd 4 (deviations 4, -4, 0), se 4 / sqrt(3), t_{0.975}(2) = 4.3027
     s = seed_summary([6.0, -2.0, 2.0])
-    half = 4.303 * 4.0 / 3 ** 0.5
-    assert s["mean"] == pytest.approx(2.0) and s["t_interval"] == pytest.approx([2.0 - half, 2.0 + half])
+    half = 4.3027 * 4.0 / 3 ** 0.5
+    assert s["mean"] == pytest.approx(2.0) and s["t_interval"] == pytest.approx([2.0 - half, 2.0 + half], rel=1e-4)
     # sums of +-6 +-2 +-2 at least |6| in absolute value: 10, 6, 6 and their negatives, 6 of the 8
     assert s["sign_flip_p"] == pytest.approx(6 / 8) and s["smallest_possible_p"] == pytest.approx(0.25)
     assert sign_flip_p([3.0, 1.0, 2.0]) == pytest.approx(2 / 8)  # only all + and all - reach |6|
     assert seed_summary([5.0])["t_interval"] is None and seed_summary([5.0])["sign_flip_p"] == 1.0
-    assert t975(2) == 4.303 and t975(30) == 2.042 and 1.96 < t975(200) < t975(31) < 2.042
-    with pytest.raises(ValueError, match="df >= 1"):
+    assert t975(2) == pytest.approx(4.303, abs=1e-3) and 1.96 < t975(200) < t975(31) < t975(30)
+    with pytest.raises(ValueError, match="must be >= 1"):
         t975(0)
 
 

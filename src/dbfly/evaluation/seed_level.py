@@ -16,19 +16,22 @@ from typing import Sequence
 from ..vocab import EVAL_SPLITS
 from .metrics import load_records
 
-# two-sided 95 % quantiles of Student's t, t_{0.975}(df), df = 1..30
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145, 2.131,
-         2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+# Two-sided 95% Student t quantiles t_{0.975, df}, df = 1..30.
+_T975 = (12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
+         2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
+         2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423)
+_Z975 = 1.959963984540054
 
 
 def t975(df: int) -> float:
-    """t_{0.975}(df): the table to 30, then the normal quantile with its first Cornish-Fisher term."""
+    """t_{0.975, df}: the table for df <= 30, the Cornish-Fisher expansion beyond (error < 1e-4)."""
     if df < 1:
-        raise ValueError(f"a t interval needs df >= 1, got {df}")
+        raise ValueError(f"degrees of freedom must be >= 1, got {df}")
     if df <= len(_T975):
         return _T975[df - 1]
-    z = 1.959964
-    return z + (z**3 + z) / (4 * df)
+    z, v = _Z975, float(df)
+    return (z + (z**3 + z) / (4 * v) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * v**2)
+            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * v**3))
 
 
 def sign_flip_p(diffs: Sequence[float]) -> float:

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..evaluation.seed_level import t975
 from ..vocab import EVAL_SPLITS
 from ..vocab import SPLIT_NAMES as VOCAB_SPLIT_NAMES
 
@@ -108,24 +109,6 @@ STUDY_TITLES = {
 }
 # Row labels that differ from the paper's row name: our re-implementations "in the style of".
 LABELS = {"traveluav_style": "TravelUAV-style (ours)", "dg3vln_style": "3DG-VLN-style (ours)"}
-
-# Two-sided 95% Student t quantiles t_{0.975, df}, df = 1..30.
-_T975 = (12.7062, 4.3027, 3.1824, 2.7764, 2.5706, 2.4469, 2.3646, 2.3060, 2.2622, 2.2281,
-         2.2010, 2.1788, 2.1604, 2.1448, 2.1314, 2.1199, 2.1098, 2.1009, 2.0930, 2.0860,
-         2.0796, 2.0739, 2.0687, 2.0639, 2.0595, 2.0555, 2.0518, 2.0484, 2.0452, 2.0423)
-_Z975 = 1.959963984540054
-
-
-def t975(df: int) -> float:
-    """t_{0.975, df}: the table for df <= 30, the Cornish-Fisher expansion beyond (error < 1e-4)."""
-    if df < 1:
-        raise ValueError(f"degrees of freedom must be >= 1, got {df}")
-    if df <= len(_T975):
-        return _T975[df - 1]
-    z, v = _Z975, float(df)
-    return (z + (z**3 + z) / (4 * v) + (5 * z**5 + 16 * z**3 + 3 * z) / (96 * v**2)
-            + (3 * z**7 + 19 * z**5 + 17 * z**3 - 15 * z) / (384 * v**3))
-
 
 # The zero-shot row evaluates whatever base its run loaded (the embedded setting: the tiny pretrained base), so
 # it is named after that model; only Qwen3-VL-8B's run is the paper's row.
