@@ -11,7 +11,8 @@
 # from, and the weight should go the other way.
 # Measured (sixteenth session, reports/benchmarks/issue12_learner.md): overall SR -7.6 pp [-11.8, -3.6]
 # (p 0.0004), Test SR 20 / 4 / 22 %; the prior copied in 73 % of decisions against 64 %, fewer stops and more
-# collisions: a resolved loss, not adopted.
+# collisions: a resolved loss by the pooled episode test, not adopted. At the seed level (seventeenth session, one
+# difference per seed pair) it is -7.6 pp [-24.3, +9.2]: not resolved there.
 defaults:
   - full_decimals1
 train:

@@ -11,7 +11,8 @@
 # weight 1 most runs never learnt to stop; if the stops fall away here, the weight is bounded from both sides.
 # Measured (seventeenth session, reports/benchmarks/issue12_learner.md): overall SR -4.2 pp [-8.2, -0.2] (p 0.042),
 # Test SR 16 / 12 / 20 %; the prior copied in 70.6 % of decisions against 64.2 %, right where it is wrong 16.7 %
-# against 25.7 %: a loss, as the weight 10's (same shape), not adopted. The weight is bounded from both sides.
+# against 25.7 %: a loss by the pooled episode test, as the weight 10's (same shape), not adopted. At the seed
+# level -4.2 pp [-12.7, +4.3]: not resolved; neither weight beside 5 has shown a gain.
 defaults:
   - full_decimals1
 train:

@@ -12,7 +12,8 @@
 # reading rises and SR does not, the lookup is not what the answer's decisions use.
 # Measured (sixteenth session, reports/benchmarks/issue12_learner.md): overall SR -13.3 pp [-17.3, -9.3]
 # (p 2e-10), Test SR 12 / 0 / 14 %; the direction right in 9 % of the decisions where the prior is wrong against
-# 26 %, 131 collisions against 30: a resolved loss, not adopted.
+# 26 %, 131 collisions against 30: a resolved loss by the pooled episode test, not adopted. At the seed level
+# (seventeenth session) -13.3 pp [-32.4, +5.8], all three pairs negative: likely harmful, not resolved there.
 defaults:
   - full_decimals1
 train:
