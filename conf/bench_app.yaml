@@ -37,6 +37,11 @@ bench:
     steps: 30  # timed steps each, alternating the two copies
     warmup_steps: 5
     batch_size: 8
+  batch:  # batch suite (not in the default list): fine-tuning steps of the default recipe's architecture per (batch size, threads)
+    batch_sizes: [8, 16, 32]  # the first is the tiny recipe's (train.batch_size): the base of the ratios
+    threads: [2]  # torch intra-op threads, e.g. [1, 2]
+    steps: 12  # timed steps each, alternating the settings
+    warmup_steps: 3
   serve:  # serve suite (not in the default list): dbfly-serve of the tiny model (random weights) on loopback
     clients: 8  # concurrent clients, against dynamic batching (max_batch = clients) and one request at a time
     requests_per_client: 4

@@ -11,6 +11,11 @@
 # speed at this recipe; if it gains nothing, the default is limited by the model, not by its compute.
 # Measured (fifteenth session, reports/benchmarks/issue12_learner.md): overall SR +3.3 pp [-0.7, +7.6] (p 0.16),
 # Test SR 22.7 % as the default's (30 / 18 / 20), 24-28 min a job: not resolved, and not the way to 30 %.
+# Hypothesis for its replication at seeds 3, 4, 5, 6, written before the run (eighteenth session): its three
+# seeds' overall SR (26.7 / 25.3 / 28.7) lie above all six of the default's (10.7-24.0), unpaired +7.3 pp; but the
+# default's own second draw of seeds fell 8 pp below its first. If doubling the budgets is a real lever, the new
+# seeds' overall SR stays above the default's at the same seeds (seed level, 4 pairs) and near 25 %; if it falls
+# to the default's ~16 %, the first draw was luck and compute is not the way to 30 % either.
 defaults:
   - full_decimals1
 train:

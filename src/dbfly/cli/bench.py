@@ -7,6 +7,7 @@
     dbfly-bench bench.suites=[serve]      # dbfly-serve: 8 clients batched vs one at a time; loopback overhead per request
     dbfly-bench bench.suites=[compile]    # fine-tuning steps eager vs torch.compile: speedup, compile cost, break-even
     dbfly-bench bench.suites=[freeze]     # fine-tuning steps, every weight vs all but the vision tower (model.freeze_vision)
+    dbfly-bench bench.suites=[batch]      # fine-tuning steps at several batch sizes / torch threads: samples a second
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from omegaconf import DictConfig
 
 from .common import run_dir, run_hydra, write_json
 
-SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision", "serve", "compile", "freeze")
+SUITES = ("labelling", "render", "generate", "rollout", "model", "gpu", "vision", "serve", "compile", "freeze", "batch")
 
 
 def _vision_settings(cfg) -> dict:
@@ -69,7 +70,8 @@ def _serve_suite(cfg: DictConfig) -> dict:
 def task(cfg: DictConfig):
     from omegaconf import OmegaConf
 
-    from ..bench import compile_bench, data_bench, freeze_bench, gpu_bench, model_bench, rollout_bench, vision_probe
+    from ..bench import (batch_bench, compile_bench, data_bench, freeze_bench, gpu_bench, model_bench, rollout_bench,
+                         vision_probe)
 
     suites = list(cfg.bench.suites)
     bad = [s for s in suites if s not in SUITES]
@@ -90,6 +92,9 @@ def task(cfg: DictConfig):
                       "freeze": lambda: freeze_bench.bench_freeze_vision(_default_recipe_size(),
                                                                          **OmegaConf.to_container(cfg.bench.freeze,
                                                                                                   resolve=True)),
+                      "batch": lambda: batch_bench.bench_batch_size(_default_recipe_size(),
+                                                                    **OmegaConf.to_container(cfg.bench.batch,
+                                                                                             resolve=True)),
                       }[s]()
         print(json.dumps(results[s], indent=2), flush=True)
     path = write_json(run_dir() / "bench.json", results)
