@@ -100,3 +100,41 @@ def test_seed_level_is_one_sr_difference_per_run_pair(runs):
     assert lv["overall"]["diffs"] == pytest.approx(per_pair)
     with pytest.raises(ValueError, match="same number of runs"):
         seed_level_sr(runs["expert"], runs["random"][:1])
+
+
+def test_unpaired_statistics_by_hand():
+    from dbfly.evaluation.seed_level import permutation_p, unpaired_summary, welch_df
+
+    # a = 10, 20, 30 (variance 100), b = 10, 14 (variance 8): q_a = 100/3, q_b = 4,
+    # df = (q_a + q_b)^2 / (q_a^2 / 2 + q_b^2 / 1) = 1393.78 / 571.56 = 2.4386
+    assert welch_df(100.0, 3, 8.0, 2) == pytest.approx(2.4386, abs=1e-4)
+    s = unpaired_summary([10, 20, 30], [10, 14])
+    half = 4.3027 * (100 / 3 + 4) ** 0.5  # df rounded down to 2
+    assert s["diff"] == pytest.approx(8.0) and s["t_interval"] == pytest.approx([8 - half, 8 + half], rel=1e-4)
+    # the 10 ways of dealing 10, 20, 30, 10, 14 into 3 + 2: |mean difference| >= 8 for {10,20,30} (twice, one per
+    # 10), {10,20,10}, {10,10,14} and {20,30,14}: 5 of 10
+    assert permutation_p([10, 20, 30], [10, 14]) == (pytest.approx(0.5), 10)
+    assert s["permutation_p"] == pytest.approx(0.5) and s["assignments"] == 10
+    assert welch_df(0.0, 3, 0.0, 4) == 5.0  # no spread in either row: the pooled df
+    with pytest.raises(ValueError, match="at least 2 runs"):
+        unpaired_summary([10.0], [10.0, 12.0])
+    with pytest.raises(ValueError, match="at most 20 runs"):
+        unpaired_summary([1.0] * 11, [2.0] * 10)
+
+
+def test_cli_compare_rows_of_different_sizes_is_unpaired(runs, tmp_path):
+    """Three runs against two: no pooled or paired test (no pairs), the unpaired seed level from the records."""
+    a, b = runs["expert"] + runs["random"][:1], runs["random"]
+    r = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "compare", f"+a=[{','.join(a)}]",
+                        f"+b=[{','.join(b)}]", f"hydra.run.dir={tmp_path}"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    saved = json.loads((tmp_path / "comparison.json").read_text())
+    assert "splits" not in saved and "seed_level" not in saved and "no pairs" in r.stdout
+    sr = lambda d, split: 100.0 * sum(_successes(d, split).values()) / len(_successes(d, split))  # noqa: E731
+    un = saved["seed_level_unpaired"]["test"]
+    assert un["sr_a"] == pytest.approx([sr(d, "test") for d in a]) and un["runs_b"] == 2
+    assert un["diff"] == pytest.approx(sum(sr(d, "test") for d in a) / 3 - sum(sr(d, "test") for d in b) / 2)
+    assert un["assignments"] == 10 and "unpaired, 3 vs 2 runs" in r.stdout
+    r1 = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "compare", f"+a=[{a[0]}]", f"+b=[{','.join(b)}]",
+                         f"hydra.run.dir={tmp_path / 'one'}"], capture_output=True, text=True)
+    assert r1.returncode != 0 and "at least 2 runs a row" in r1.stderr

@@ -87,30 +87,51 @@ def task(cfg: DictConfig):
 
 def compare(cfg: DictConfig, out):
     """Paired comparison of two runs (or of two lists of runs, one per seed, paired in order) on
-    the same episodes: SR and SPL differences with their intervals, per split and pooled."""
+    the same episodes: SR and SPL differences with their intervals, per split and pooled; with several
+    runs a row, the seed level too (paired by position, and unpaired). Rows of different sizes get the
+    unpaired seed level only."""
     from ..evaluation.compare import as_run_list, compare_runs
+    from ..evaluation.seed_level import seed_level_sr, unpaired_sr
 
     if not cfg.get("a") or not cfg.get("b"):
         sys.exit("dbfly-eval compare: give +a=<run dir> +b=<run dir> (or +a=[runs] +b=[runs], paired by seed)")
     a, b = as_run_list(cfg.a), as_run_list(cfg.b)
-    try:
-        res = compare_runs(a, b, n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
-    except ValueError as e:
-        sys.exit(f"dbfly-eval compare: {e}")
-    for split, r in res.items():
-        sr = r["SR"]
-        print(f"{split:9s} N={sr['N']:4d}  SR a-b = {sr['diff']:+.2f} pp  95% CI [{sr['ci'][0]:+.2f}, {sr['ci'][1]:+.2f}]"
-              f"  only a: {sr['only_a']}  only b: {sr['only_b']}  McNemar p = {sr['p_value']:.3g}")
-    saved = {"a": a[0] if isinstance(cfg.a, str) else a, "b": b[0] if isinstance(cfg.b, str) else b, "splits": res}
-    if len(a) > 1:  # several seeds: each run pair is one unit too (the training seed's variance; seed_level.py)
-        from ..evaluation.seed_level import seed_level_sr
-
+    saved = {"a": a[0] if isinstance(cfg.a, str) else a, "b": b[0] if isinstance(cfg.b, str) else b}
+    res = None
+    if len(a) == len(b):
+        try:
+            res = compare_runs(a, b, n_boot=int(cfg.eval.n_boot), seed=int(cfg.seed))
+        except ValueError as e:
+            sys.exit(f"dbfly-eval compare: {e}")
+        for split, r in res.items():
+            sr = r["SR"]
+            print(f"{split:9s} N={sr['N']:4d}  SR a-b = {sr['diff']:+.2f} pp  95% CI [{sr['ci'][0]:+.2f}, "
+                  f"{sr['ci'][1]:+.2f}]  only a: {sr['only_a']}  only b: {sr['only_b']}  McNemar p = {sr['p_value']:.3g}")
+        saved["splits"] = res
+    elif min(len(a), len(b)) < 2:
+        sys.exit(f"dbfly-eval compare: a and b have {len(a)} and {len(b)} runs: pair them one per seed (the same "
+                 f"number), or give at least 2 runs a row for the unpaired seed level")
+    else:
+        print(f"a and b have {len(a)} and {len(b)} runs: no pairs, so no pooled or paired test; the unpaired seed "
+              f"level only")
+    if len(a) > 1 and len(a) == len(b):  # several seeds: each run pair is one unit too (the training seed's variance)
         saved["seed_level"] = lv = seed_level_sr(a, b)
         for split, s in lv.items():
             print(f"{split:9s} seed level, {s['pairs']} pairs: SR a-b per pair "
                   + ", ".join(f"{d:+.1f}" for d in s["diffs"])
                   + f" pp; mean {s['mean']:+.2f}, 95% t-interval [{s['t_interval'][0]:+.2f}, {s['t_interval'][1]:+.2f}]"
                   f"; sign-flip p = {s['sign_flip_p']:.3g} (smallest possible {s['smallest_possible_p']:.3g})")
+    if min(len(a), len(b)) > 1 and len(a) + len(b) <= 20:
+        try:
+            saved["seed_level_unpaired"] = un = unpaired_sr(a, b)
+        except (FileNotFoundError, ValueError) as e:
+            sys.exit(f"dbfly-eval compare: {e}")
+        for split, s in un.items():
+            print(f"{split:9s} unpaired, {s['runs_a']} vs {s['runs_b']} runs: SR {s['mean_a']:.2f} vs {s['mean_b']:.2f}"
+                  f", a-b {s['diff']:+.2f} pp, 95% Welch t-interval [{s['t_interval'][0]:+.2f}, "
+                  f"{s['t_interval'][1]:+.2f}]; permutation p = {s['permutation_p']:.3g} (of {s['assignments']})")
+    elif min(len(a), len(b)) > 1:
+        print(f"unpaired seed level left out: {len(a)} + {len(b)} runs, more than the exact test's 20")
     write_json(out / "comparison.json", saved)
     return res
 

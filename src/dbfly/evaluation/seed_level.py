@@ -5,7 +5,12 @@ variance, not the training seed's: two trainings of one recipe at different seed
 episodes' noise, so a pooled p-value can resolve a difference that another draw of seeds would not repeat. Here
 each pair is one unit: the mean of the pairs' differences, a Student-t interval over them (df = pairs - 1) and
 the exact sign-flip p-value (every assignment of signs to the pairs' differences; with n pairs it is never
-below 2 / 2**n, e.g. 0.25 for 3 seeds)."""
+below 2 / 2**n, e.g. 0.25 for 3 seeds).
+
+Runs of two rows need not share seeds (or number): the unpaired view (:func:`unpaired_sr`) takes each run's SR
+as one draw of its row, the difference of the rows' means with a Welch t-interval (Welch-Satterthwaite df, rounded
+down: a slightly wider interval) and the exact two-sided permutation p-value over every way of dealing the runs'
+SRs into groups of the two rows' sizes."""
 from __future__ import annotations
 
 import itertools
@@ -58,6 +63,48 @@ def seed_summary(diffs: Sequence[float]) -> dict:
             "smallest_possible_p": 2 / 2 ** len(d) if d else None}
 
 
+def welch_df(var_a: float, n_a: int, var_b: float, n_b: int) -> float:
+    """Welch-Satterthwaite degrees of freedom of mean(a) - mean(b) from the sample variances."""
+    qa, qb = var_a / n_a, var_b / n_b
+    if qa + qb == 0:
+        return float(n_a + n_b - 2)  # both rows constant: no spread to weigh, the pooled df
+    return (qa + qb) ** 2 / (qa ** 2 / (n_a - 1) + qb ** 2 / (n_b - 1))
+
+
+def permutation_p(a: Sequence[float], b: Sequence[float]) -> tuple[float, int]:
+    """Exact two-sided permutation p-value of mean(a) - mean(b) = 0 (the share of the C(n_a + n_b, n_a) ways of
+    dealing the pooled values into groups of those sizes whose |difference of means| reaches the observed one), and
+    that number of ways."""
+    pooled = [float(x) for x in a] + [float(x) for x in b]
+    na, total = len(a), sum(pooled)
+    observed = abs(statistics.fmean(a) - statistics.fmean(b))
+    hits = ways = 0
+    for idx in itertools.combinations(range(len(pooled)), na):
+        sa = sum(pooled[i] for i in idx)
+        ways += 1
+        hits += abs(sa / na - (total - sa) / (len(pooled) - na)) >= observed - 1e-9
+    return hits / ways, ways
+
+
+def unpaired_summary(a: Sequence[float], b: Sequence[float]) -> dict:
+    """Row a's runs against row b's, unpaired: their means, the difference, a Welch t-interval and the exact
+    permutation p. Each row needs two runs (a variance); the exact test enumerates at most 20 runs in all."""
+    a, b = [float(x) for x in a], [float(x) for x in b]
+    if len(a) < 2 or len(b) < 2:
+        raise ValueError(f"unpaired seed level: each row needs at least 2 runs, got {len(a)} and {len(b)}")
+    if len(a) + len(b) > 20:
+        raise ValueError(f"unpaired seed level: the exact permutation test enumerates at most 20 runs in all, "
+                         f"got {len(a)} + {len(b)}")
+    va, vb = statistics.variance(a), statistics.variance(b)
+    diff = statistics.fmean(a) - statistics.fmean(b)
+    df = welch_df(va, len(a), vb, len(b))
+    half = t975(max(1, math.floor(df))) * math.sqrt(va / len(a) + vb / len(b))
+    p, ways = permutation_p(a, b)
+    return {"runs_a": len(a), "runs_b": len(b), "sr_a": a, "sr_b": b, "mean_a": statistics.fmean(a),
+            "mean_b": statistics.fmean(b), "diff": diff, "welch_df": df, "t_interval": [diff - half, diff + half],
+            "permutation_p": p, "assignments": ways}
+
+
 def _success_rate(records: Sequence[dict]) -> float:
     return 100.0 * sum(bool(r["success"]) for r in records) / len(records)
 
@@ -75,3 +122,22 @@ def seed_level_sr(a_dirs: Sequence[str], b_dirs: Sequence[str]) -> dict:
         out["overall"] = seed_summary([_success_rate([r for s in pooled for r in ra[s]])
                                        - _success_rate([r for s in pooled for r in rb[s]]) for ra, rb in pairs])
     return out
+
+
+def sr_by_run(dirs: Sequence[str]) -> dict:
+    """{split: [SR of each run]} for the splits every run has, plus ``overall`` over the evaluation splits (each
+    run's episodes pooled)."""
+    recs = [load_records(d) for d in dirs]
+    splits = sorted(set.intersection(*(set(r) for r in recs)))
+    out = {s: [_success_rate(r[s]) for r in recs] for s in splits}
+    pooled = [s for s in EVAL_SPLITS if s in splits]
+    if len(pooled) > 1:
+        out["overall"] = [_success_rate([x for s in pooled for x in r[s]]) for r in recs]
+    return out
+
+
+def unpaired_sr(a_dirs: Sequence[str], b_dirs: Sequence[str]) -> dict:
+    """{split: unpaired_summary of the runs' SRs} for the splits both rows' runs have (and ``overall``): rows of
+    any seeds and sizes, each run one draw."""
+    sa, sb = sr_by_run(a_dirs), sr_by_run(b_dirs)
+    return {s: unpaired_summary(sa[s], sb[s]) for s in sa if s in sb}
