@@ -16,6 +16,10 @@
 # default's own second draw of seeds fell 8 pp below its first. If doubling the budgets is a real lever, the new
 # seeds' overall SR stays above the default's at the same seeds (seed level, 4 pairs) and near 25 %; if it falls
 # to the default's ~16 %, the first draw was luck and compute is not the way to 30 % either.
+# Measured (eighteenth session, same report): seeds 3 / 4 / 5 / 6 overall SR 26.7 / 23.3 / 19.3 / 24.7 % (Test 24 / 12 /
+# 16 / 20); over 7 seeds overall 25.0 ± 2.8 %, +5.4 pp [-0.6, +11.4] unpaired against the default's six seeds
+# (permutation p 0.044), Test SR 20.0 ± 5.3 %, +1.7 pp: a gain on the unseen splits at the edge of resolution, none
+# on Test; ~2x a job's time, so not the default.
 defaults:
   - full_decimals1
 train:
