@@ -18,8 +18,9 @@
 # (its test splits are the small benchmark's, episode for episode, so dbfly-eval compare pairs them). One lever alone:
 # 'hydra.sweeper.rows=["job=full_conv_dense"]'. Jobs run one at a time (basic launcher, both
 # cores), so each job's time is its own. For SR alone, not a job's time, `hydra/launcher=local_parallel threads=1`
-# runs two one-thread jobs at a time (eighteenth session: two x2 jobs side by side took 44 min each, ~22 min a job,
-# on a machine where one thread trains 0.75x as fast as two; `dbfly-bench 'bench.suites=[batch]'`). Run:
+# runs two one-thread jobs at a time (eighteenth session: two x2 jobs side by side took 37.7-44.4 min, ~19-22 min a
+# job, against ~26-31 min alone at two threads by the x2/default time ratio; ~1.2-1.6x a study's throughput, the
+# render store warm at the top; one thread trains 0.75x as fast as two, `dbfly-bench 'bench.suites=[batch]'`). Run:
 #   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
 #   dbfly-report report.sweep_dir=<sweep dir> report.studies=[learner_levers]
 #   dbfly-eval compare +a=<sweep>/<full run> +b=<sweep>/<full_random_init run>   (paired, per seed)
