@@ -25,6 +25,7 @@ def runs(tiny_bench, tmp_path_factory):
             evaluate(make(s), sim, tiny_bench, ["test", "unobject"], d, EvalSettings(rerun="none"), progress=False,
                      n_boot=10)
             out[name].append(str(d))
+    out["tiny_bench"] = tiny_bench
     return out
 
 
@@ -138,3 +139,30 @@ def test_cli_compare_rows_of_different_sizes_is_unpaired(runs, tmp_path):
     r1 = subprocess.run([sys.executable, "-m", "dbfly.cli.eval", "compare", f"+a=[{a[0]}]", f"+b=[{','.join(b)}]",
                          f"hydra.run.dir={tmp_path / 'one'}"], capture_output=True, text=True)
     assert r1.returncode != 0 and "at least 2 runs a row" in r1.stderr
+
+
+def test_both_seed_level_views_pool_the_splits_every_run_has(runs, tmp_path):
+    """A row whose runs also flew unscene against a row without it: unscene is left out of both views, and
+    'overall' pools test and unobject alone for both rows (not unscene for one of them). The wide row's unscene
+    episodes are marked failed, so pooling them in would lower its overall SR below the expected one."""
+    from dbfly.evaluation.seed_level import seed_level_sr, unpaired_sr
+
+    wide = []
+    for s in (0, 1):
+        d = tmp_path / f"expert_wide{s}"
+        evaluate(ExpertPolicy(), lambda: ProceduralSimulator(image_size=32), runs["tiny_bench"],
+                 ["test", "unobject", "unscene"], d, EvalSettings(rerun="none"), progress=False, n_boot=10)
+        recs = d / "records" / "unscene.jsonl"
+        recs.write_text("".join(json.dumps({**json.loads(x), "success": False}) + "\n"
+                                for x in recs.read_text().splitlines()))
+        wide.append(str(d))
+    pooled_a = [100.0 * (sum(_successes(d, "test").values()) + sum(_successes(d, "unobject").values())) / 10
+                for d in wide]
+    pooled_b = [100.0 * (sum(_successes(d, "test").values()) + sum(_successes(d, "unobject").values())) / 10
+                for d in runs["random"]]
+    assert min(pooled_a) > 0  # the expert succeeds on test / unobject, so the failed unscene would show
+    un = unpaired_sr(wide, runs["random"])
+    lv = seed_level_sr(wide, runs["random"])
+    assert set(un) == set(lv) == {"test", "unobject", "overall"}
+    assert un["overall"]["sr_a"] == pytest.approx(pooled_a) and un["overall"]["sr_b"] == pytest.approx(pooled_b)
+    assert lv["overall"]["diffs"] == pytest.approx([x - y for x, y in zip(pooled_a, pooled_b)])

@@ -109,26 +109,18 @@ def _success_rate(records: Sequence[dict]) -> float:
     return 100.0 * sum(bool(r["success"]) for r in records) / len(records)
 
 
-def seed_level_sr(a_dirs: Sequence[str], b_dirs: Sequence[str]) -> dict:
-    """{split: seed_summary of SR(a_k) - SR(b_k)} for the splits every run has, plus ``overall`` over the
-    evaluation splits (each pair's episodes pooled)."""
-    if len(a_dirs) != len(b_dirs) or not a_dirs:
-        raise ValueError(f"seed level: a and b need the same number of runs, got {len(a_dirs)} and {len(b_dirs)}")
-    pairs = [(load_records(a), load_records(b)) for a, b in zip(a_dirs, b_dirs)]
-    splits = sorted(set.intersection(*(set(ra) & set(rb) for ra, rb in pairs)))
-    out = {s: seed_summary([_success_rate(ra[s]) - _success_rate(rb[s]) for ra, rb in pairs]) for s in splits}
-    pooled = [s for s in EVAL_SPLITS if s in splits]
-    if len(pooled) > 1:
-        out["overall"] = seed_summary([_success_rate([r for s in pooled for r in ra[s]])
-                                       - _success_rate([r for s in pooled for r in rb[s]]) for ra, rb in pairs])
-    return out
+def _loaded(dirs: Sequence[str]) -> list[dict]:
+    return [load_records(d) for d in dirs]
 
 
-def sr_by_run(dirs: Sequence[str]) -> dict:
-    """{split: [SR of each run]} for the splits every run has, plus ``overall`` over the evaluation splits (each
-    run's episodes pooled)."""
-    recs = [load_records(d) for d in dirs]
-    splits = sorted(set.intersection(*(set(r) for r in recs)))
+def common_splits(*rows: Sequence[dict]) -> list[str]:
+    """The splits every run of every row has (loaded records, {split: records})."""
+    return sorted(set.intersection(*(set(r) for row in rows for r in row)))
+
+
+def sr_by_run(recs: Sequence[dict], splits: Sequence[str]) -> dict:
+    """{split: [SR of each run]} over `splits`, plus ``overall`` over the evaluation splits among them (each run's
+    episodes pooled). Both rows of a comparison take the same `splits`, so their overall pools the same splits."""
     out = {s: [_success_rate(r[s]) for r in recs] for s in splits}
     pooled = [s for s in EVAL_SPLITS if s in splits]
     if len(pooled) > 1:
@@ -136,8 +128,21 @@ def sr_by_run(dirs: Sequence[str]) -> dict:
     return out
 
 
+def seed_level_sr(a_dirs: Sequence[str], b_dirs: Sequence[str]) -> dict:
+    """{split: seed_summary of SR(a_k) - SR(b_k)} for the splits every run has, plus ``overall`` over the
+    evaluation splits (each pair's episodes pooled)."""
+    if len(a_dirs) != len(b_dirs) or not a_dirs:
+        raise ValueError(f"seed level: a and b need the same number of runs, got {len(a_dirs)} and {len(b_dirs)}")
+    ra, rb = _loaded(a_dirs), _loaded(b_dirs)
+    splits = common_splits(ra, rb)
+    sa, sb = sr_by_run(ra, splits), sr_by_run(rb, splits)
+    return {s: seed_summary([x - y for x, y in zip(sa[s], sb[s])]) for s in sa}
+
+
 def unpaired_sr(a_dirs: Sequence[str], b_dirs: Sequence[str]) -> dict:
-    """{split: unpaired_summary of the runs' SRs} for the splits both rows' runs have (and ``overall``): rows of
-    any seeds and sizes, each run one draw."""
-    sa, sb = sr_by_run(a_dirs), sr_by_run(b_dirs)
-    return {s: unpaired_summary(sa[s], sb[s]) for s in sa if s in sb}
+    """{split: unpaired_summary of the runs' SRs} for the splits every run of both rows has (and ``overall``):
+    rows of any seeds and sizes, each run one draw."""
+    ra, rb = _loaded(a_dirs), _loaded(b_dirs)
+    splits = common_splits(ra, rb)
+    sa, sb = sr_by_run(ra, splits), sr_by_run(rb, splits)
+    return {s: unpaired_summary(sa[s], sb[s]) for s in sa}
