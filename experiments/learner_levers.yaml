@@ -10,7 +10,8 @@
 # tokens a view, its own base), and the default recipe on a base pretrained on 4x the worlds (480: 4x the
 # pretraining steps, its own base), and that row with the answers' waypoints to 1 decimal (the default since the
 # fifteenth session) and its budgets doubled, with the teacher's step after a wrong stop, and with the
-# decision tokens weighted 10x instead of 5x, and with the fine-tuning's target term weighted 3x. The
+# decision tokens weighted 10x instead of 5x, and with the fine-tuning's target term weighted 3x, and with
+# the mirror augmentation (train.mirror 0.5). The
 # 4x-train-episodes row runs on its own benchmark, so apart:
 #   dbfly-data generate benchmark=small_wide data.root=outputs/wide/benchmark
 #   dbfly-train experiment=learner_levers 'hydra.sweeper.rows=["job=full_conv_dense_grounded_dagger_wide"]' \
@@ -41,6 +42,7 @@ hydra:
             job=full_frozen_vision, job=full_192px, job=full_pretrain_x4, job=full_pretrain_x8,
             job=full_decimals1, job=full_decimals1_x2,
             job=full_decimals1_teacher, job=full_decimals1_dw10, job=full_decimals1_tw3,
-            job=full_decimals1_dw2p5, job=full_decimals1_prior50]
+            job=full_decimals1_dw2p5, job=full_decimals1_prior50,
+            job=full_decimals1_mirror]
     params:
       seed: 42,1,2

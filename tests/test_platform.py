@@ -65,7 +65,7 @@ def test_every_job_composes(job):
               "full_pretrain_x4": 1, "full_pretrain_x8": 1, "full_decimals1": 1,
               "full_decimals1_x2": 1, "full_decimals1_teacher": 1, "full_decimals1_dw10": 1,
               "full_decimals1_tw3": 1, "full_decimals1_dw2p5": 1,
-              "full_decimals1_prior50": 1}
+              "full_decimals1_prior50": 1, "full_decimals1_mirror": 1}
     assert cfg.train.dagger_rounds == rounds.get(job, 0)
 
 
@@ -79,7 +79,7 @@ def test_jobs_are_the_baselines_and_levers_and_variants_are_swept_directly():
                          "full_pretrain_x4", "full_pretrain_x8", "full_decimals1",
                          "full_decimals1_x2", "full_decimals1_teacher", "full_decimals1_dw10",
                          "full_decimals1_tw3", "full_decimals1_dw2p5",
-                         "full_decimals1_prior50"}
+                         "full_decimals1_prior50", "full_decimals1_mirror"}
     cfg = compose_train(["variant=wo_corr"])
     assert cfg.job_name == "wo_corr" and cfg.policy.name == "vlm" and cfg.train.enabled
     from omegaconf import OmegaConf
@@ -236,7 +236,8 @@ def test_learner_levers_and_embedded_ablation_studies():
                                               "full_decimals1_dw10": ("train", "decision_weight", 10.0, 5.0),
                                               "full_decimals1_tw3": ("train.grounding", "target_weight", 3.0, 1.0),
                                               "full_decimals1_dw2p5": ("train", "decision_weight", 2.5, 5.0),
-                                              "full_decimals1_prior50": ("train", "prior_dropout", 0.5, 0.0)}.items():
+                                              "full_decimals1_prior50": ("train", "prior_dropout", 0.5, 0.0),
+                                              "full_decimals1_mirror": ("train", "mirror", 0.5, 0.0)}.items():
         row, base = (OmegaConf.to_container(compose_train([f"job={j}"]), resolve=False)
                      for j in (job, "full_decimals1"))
         r, b = row, base

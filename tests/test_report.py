@@ -99,7 +99,9 @@ def test_learner_levers_study_has_no_paper_cells():
                              "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round, "
                              "waypoints to 1 decimal, decision weight 2.5",
                              "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round, "
-                             "waypoints to 1 decimal, direction prior dropout 0.5"]
+                             "waypoints to 1 decimal, direction prior dropout 0.5",
+                             "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, 1 DAgger round, "
+                             "waypoints to 1 decimal, mirror augmentation 0.5"]
     assert t.loc["Random-init tiny model", ("test", "SR", "ours")] == 4.0
     assert t.loc["Pretrained tiny base (recipe=plain)", ("test", "SR", "ours")] == pytest.approx(50.0)
     assert t.loc[:, (slice(None), slice(None), "paper")].isna().all().all()

@@ -17,6 +17,7 @@ grounding:  # auxiliary grounding terms beside eq. 13 (not the paper's recipe; d
   target_weight: 0.0  # at the prompt's last position, which visual token shows the instruction's target (or none)
 decision_weight: 1.0  # weight of the answer's decision tokens (before the waypoints) in the loss; 1 = eq. 13's plain mean
 prior_dropout: 0.0  # share of training samples whose prompt shows another direction prior (answers unchanged; data/prior_dropout.py; not the paper's recipe)
+mirror: 0.0  # probability that a training access shows the sample mirrored left-right (views, labels, waypoint y; data/mirror.py; not the paper's recipe)
 max_length: null
 resume: null  # a Lightning checkpoint (adapter + optimizer state) to resume from
 eval_after: true  # closed-loop evaluation on the test splits after training

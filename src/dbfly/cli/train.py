@@ -94,7 +94,7 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          prefetch_workers=int(t.prefetch_workers), max_target_match_m=cfg.data.max_target_match_m,
                          sampling_seed=sampling_seed(cfg), grounding_block=block,
                          expect_train_episodes=cfg.data.get("expect_train_episodes"),
-                         prior_dropout=t.prior_dropout)
+                         prior_dropout=t.prior_dropout, mirror=t.get("mirror", 0.0))
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing),
                          decision_weight=float(t.decision_weight), grounding=grounding,
@@ -139,6 +139,8 @@ def train_step(cfg: DictConfig, out: Path, summary: dict, logger=None):
         from .train_dagger import run_dagger
 
         s["dagger"] = run_dagger(cfg, out, policy, module, dm, dagger, logger)
+    if dm.mirror:  # every training access, the expert's and DAgger's, and how many showed the mirror
+        s["mirror"] = {"probability": dm.mirror, **dm.train_set.mirror_counts}
     module.drop_grounding()  # the auxiliary heads are training-only: the exported model is plain
     s["weights"] = str(export_weights(module, processor, out, cfg.model.finetune, int(cfg.decimals)))
     summary.update(s, trained=True)

@@ -70,7 +70,10 @@ class SampleDataset(Dataset):
 
     def __init__(self, samples: Sequence[Sample], episodes: Sequence, processor, variant: Variant,
                  image_size: "int | None", max_length: int | None = None, cache_images: bool = True,
-                 cache_text: bool = True, grounding_block: int = 0):
+                 cache_text: bool = True, grounding_block: int = 0, mirror: float = 0.0, mirror_seed: int = 0,
+                 decimals: int = 4):
+        from ..data.mirror import check_mirror
+
         self.samples, self.episodes, self.processor = list(samples), episodes, processor
         self.variant, self.max_length = variant, max_length
         self.image_size = None if image_size is None else int(image_size)  # None: views unresized
@@ -80,6 +83,12 @@ class SampleDataset(Dataset):
         if self.grounding_block and self.image_size is None:
             raise ValueError("train.grounding needs a fixed view size (model.image_size) for its token labels")
         self._ground: dict = {}
+        # train.mirror: each access shows the mirrored sample with this probability (data/mirror.py);
+        # accesses are counted per sample, so the draw is the same whatever the shuffle order
+        self.mirror, self.mirror_seed, self.decimals = check_mirror(mirror), int(mirror_seed), int(decimals)
+        self._access: dict[int, int] = {}
+        self._mirrored: dict = {}  # sample position -> its mirrored Sample (and text encoding)
+        self.mirror_counts = {"accesses": 0, "mirrored": 0}
 
     def __len__(self) -> int:
         return len(self.samples)
@@ -103,8 +112,10 @@ class SampleDataset(Dataset):
             raise ValueError("an extended dataset must start with this dataset's samples and episodes")
         ds = SampleDataset(samples, episodes, self.processor, self.variant, self.image_size, self.max_length,
                            cache_images=self._cache is not None, cache_text=self._text is not None,
-                           grounding_block=self.grounding_block)
+                           grounding_block=self.grounding_block, mirror=self.mirror, mirror_seed=self.mirror_seed,
+                           decimals=self.decimals)
         ds._cache, ds._text, ds._ground = self._cache, self._text, self._ground
+        ds._access, ds._mirrored, ds.mirror_counts = self._access, self._mirrored, self.mirror_counts
         return ds
 
     def grounding_of(self, key: tuple[int, int]):
@@ -156,22 +167,45 @@ class SampleDataset(Dataset):
             out["grounding"] = {"labelled": len(jobs[1][3]), **target_in_view(self._ground[k][1] for k in sorted(wanted))}
         return out
 
+    def _draw_mirror(self, i: int) -> bool:
+        from ..data.mirror import mirror_draw
+
+        k = self._access.get(i, 0)
+        self._access[i] = k + 1
+        m = mirror_draw(self.mirror_seed, i, k, self.mirror)
+        self.mirror_counts["accesses"] += 1
+        self.mirror_counts["mirrored"] += int(m)
+        return m
+
     def __getitem__(self, i: int) -> dict:
+        from ..data.mirror import mirror_grounding, mirror_sample, mirror_views
         from .encoding import encode_example, image_inputs
 
         s = self.samples[i]
-        if self._text is not None and i in self._text:
-            ex = dict(self._text[i])
-            ex.update(image_inputs(self.processor, self.images(s), expect_grid=ex["image_grid_thw"]))
+        mirrored = self._draw_mirror(i) if self.mirror > 0 else False
+        views = self.images(s)
+        if mirrored:
+            views = mirror_views(views)
+            if i not in self._mirrored:
+                self._mirrored[i] = {"sample": mirror_sample(s, self.variant, self.decimals)}
+            shown = self._mirrored[i]["sample"]
+            texts, key = (self._mirrored[i] if self._text is not None else None), "text"
         else:
-            ex = encode_example(self.processor, sample_messages(s, self.variant, s.answer), self.images(s), train=True,
+            texts, key, shown = self._text, i, s
+        if texts is not None and key in texts:
+            ex = dict(texts[key])
+            ex.update(image_inputs(self.processor, views, expect_grid=ex["image_grid_thw"]))
+        else:
+            ex = encode_example(self.processor, sample_messages(shown, self.variant, shown.answer), views, train=True,
                                 max_length=self.max_length)
-            if self._text is not None:
-                self._text[i] = {k: v for k, v in ex.items() if k != "pixel_values"}
+            if texts is not None:
+                texts[key] = {k: v for k, v in ex.items() if k != "pixel_values"}
         if self.grounding_block:
             import torch
 
             labels, dist = self.grounding_of((s.episode_index, s.t))
+            if mirrored:
+                labels, dist = mirror_grounding(labels, dist)
             ex["token_labels"], ex["target_dist"] = torch.from_numpy(labels), torch.from_numpy(dist)
         return ex
 
@@ -207,9 +241,16 @@ class DBFlyDataModule(L.LightningDataModule):
                  num_workers: int = 0, skip_invalid: bool = False, meta_dir=None, max_length: int | None = None,
                  decimals: int = 4, prefetch_workers: int = 0,
                  max_target_match_m: float | None = DEFAULT_MAX_TARGET_MATCH_M, sampling_seed: int | None = None,
-                 grounding_block: int = 0, expect_train_episodes: int | None = None, prior_dropout: float = 0.0):
+                 grounding_block: int = 0, expect_train_episodes: int | None = None, prior_dropout: float = 0.0,
+                 mirror: float = 0.0):
         super().__init__()
+        from ..data.mirror import check_mirror
         from ..data.prior_dropout import check_prior_dropout
+
+        self.mirror = check_mirror(mirror)  # train.mirror: training accesses only
+        if self.mirror > 0 and int(num_workers) > 0:  # the per-sample access counts live in the one process
+            raise ValueError(f"train.mirror={mirror} needs train.num_workers=0 (got {num_workers}): the mirror's draws "
+                             f"count each sample's accesses in the main process")
 
         self.prior_dropout = check_prior_dropout(prior_dropout)  # train.prior_dropout: training prompts only
         self.expect_train_episodes = expect_train_episodes  # data.expect_train_episodes: None = any train split
@@ -251,7 +292,8 @@ class DBFlyDataModule(L.LightningDataModule):
 
             train_samples, dropped = drop_priors(train_samples, self.prior_dropout, k["sampling_seed"])
         self.train_set = SampleDataset(train_samples, eps, self.processor, self.variant,
-                                       self.image_size, self.max_length, grounding_block=self.grounding_block)
+                                       self.image_size, self.max_length, grounding_block=self.grounding_block,
+                                       mirror=self.mirror, mirror_seed=k["seed"], decimals=k["decimals"])
         self.val_set = SampleDataset([ss.samples[i] for i in val], eps, self.processor, self.variant,
                                      self.image_size, self.max_length, grounding_block=self.grounding_block)
         self.val_episode_ids = sorted({ss.samples[i].episode_id for i in plan.val})

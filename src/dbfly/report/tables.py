@@ -99,6 +99,8 @@ STUDIES: dict[str, list[tuple[str | None, str, str]]] = {
          "1 DAgger round, waypoints to 1 decimal, decision weight 2.5", "levers"),
         ("full_decimals1_prior50", "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, "
          "1 DAgger round, waypoints to 1 decimal, direction prior dropout 0.5", "levers"),
+        ("full_decimals1_mirror", "Conv + dense base pretrained on 4x the worlds, lr 1e-3, grounding terms, "
+         "1 DAgger round, waypoints to 1 decimal, mirror augmentation 0.5", "levers"),
     ],
 }
 STUDY_TITLES = {
