@@ -196,3 +196,22 @@ def test_the_datamodule_mirrors_training_accesses_only_and_counts_them(tiny_benc
     assert ds.mirror_counts == {"accesses": 2, "mirrored": 2}
     plain = SampleDataset(ds.samples, ds.episodes, proc, v, 64)
     assert not np.array_equal(plain[lateral]["input_ids"].numpy(), ex["input_ids"].numpy())
+
+
+def test_dagger_s_aggregate_keeps_the_mirror_and_its_access_counts():
+    """DAgger's relabelled samples join through SampleDataset.extended: they are mirrored as the expert's, and a
+    sample's later accesses continue its count (its draws are not replayed from access 0)."""
+    from dbfly.model.datamodule import SampleDataset
+
+    v = get_variant("full")
+    answer = serialize_answer("front", "forward_progress", "forward", False, WP, v, decimals=1)
+    mk = lambda n, e: [Sample(e, f"ep{e}", t, "Fly to the red car.", "front", "corridor_centered", answer)
+                       for t in range(n)]
+    eps = [object()]
+    ds = SampleDataset(mk(4, 0), eps, None, v, 64, mirror=0.5, mirror_seed=3, decimals=1)
+    first = [ds._draw_mirror(0) for _ in range(3)]
+    ext = ds.extended(mk(4, 0) + mk(2, 1), eps + [object()])
+    assert (ext.mirror, ext.mirror_seed, ext.decimals) == (0.5, 3, 1) and ext.mirror_counts is ds.mirror_counts
+    assert ext._draw_mirror(0) == mirror_draw(3, 0, 3, 0.5)  # access 3 of sample 0
+    assert first == [mirror_draw(3, 0, k, 0.5) for k in range(3)]
+    assert ds.mirror_counts["accesses"] == 4 and ds.mirror_counts["mirrored"] == sum(first) + mirror_draw(3, 0, 3, 0.5)
