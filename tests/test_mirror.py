@@ -205,8 +205,9 @@ def test_dagger_s_aggregate_keeps_the_mirror_and_its_access_counts():
 
     v = get_variant("full")
     answer = serialize_answer("front", "forward_progress", "forward", False, WP, v, decimals=1)
-    mk = lambda n, e: [Sample(e, f"ep{e}", t, "Fly to the red car.", "front", "corridor_centered", answer)
-                       for t in range(n)]
+    def mk(n, e):
+        return [Sample(e, f"ep{e}", t, "Fly to the red car.", "front", "corridor_centered", answer) for t in range(n)]
+
     eps = [object()]
     ds = SampleDataset(mk(4, 0), eps, None, v, 64, mirror=0.5, mirror_seed=3, decimals=1)
     first = [ds._draw_mirror(0) for _ in range(3)]
