@@ -218,8 +218,8 @@ def test_settings_are_validated_with_the_key_named():
     assert dagger_settings({"dagger_states_per_episode": None, "dagger_max_samples": 0}).max_samples == 0
 
 
-@pytest.mark.parametrize("teacher, dropout", [(False, 0.0), (True, 0.5)])  # the second also drops priors
-def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher, dropout):
+@pytest.mark.parametrize("teacher, dropout, mirror", [(False, 0.0, 0.0), (True, 0.5, 0.5)])  # the second: priors, mirror
+def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher, dropout, mirror):
     run = tmp_path / "run"
     r = subprocess.run([sys.executable, "-m", "dbfly.cli.train", "variant=full", f"data.root={tiny_bench}", "tracking=none",
                         f"paths.cache_dir={tmp_path / 'cache'}", "++model.pretrain.enabled=false", "threads=1",
@@ -229,7 +229,7 @@ def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher, dropou
                         "trainer.log_every_n_steps=1",
                         "train.dagger_rounds=1", "train.dagger_episodes=3", "train.dagger_states_per_episode=3",
                         f"train.dagger_teacher_stop={str(teacher).lower()}", f"train.prior_dropout={dropout}",
-                        f"hydra.run.dir={run}"],
+                        f"train.mirror={mirror}", f"hydra.run.dir={run}"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     summary = json.loads((run / "train_summary.json").read_text())
@@ -270,6 +270,13 @@ def test_dbfly_train_with_one_dagger_round(tiny_bench, tmp_path, teacher, dropou
         assert rd["prior_dropout"]["samples"] == rd["added"] and rd["prior_dropout"]["replaced"] == round(dropout * rd["added"])
     else:
         assert "prior_dropout" not in summary["data"] and "prior_dropout" not in rd
+    # train.mirror: every training access of both fits counted (batches of 4; the loader may fetch one batch ahead)
+    if mirror:
+        m, steps = summary["mirror"], summary["global_step"] + rd["global_step"]
+        assert m["probability"] == mirror and 4 * steps <= m["accesses"] <= 4 * (steps + 2)
+        assert 0 < m["mirrored"] < m["accesses"]
+    else:
+        assert "mirror" not in summary
 
 
 def _decimals_of(text: str) -> set[int]:
