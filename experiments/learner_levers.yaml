@@ -21,7 +21,10 @@
 # cores), so each job's time is its own. For SR alone, not a job's time, `hydra/launcher=local_parallel threads=1`
 # runs two one-thread jobs at a time (eighteenth session: two x2 jobs side by side took 37.7-44.4 min, ~19-22 min a
 # job, against ~26-31 min alone at two threads by the x2/default time ratio; ~1.2-1.6x a study's throughput, the
-# render store warm at the top; one thread trains 0.75x as fast as two, `dbfly-bench 'bench.suites=[batch]'`). Run:
+# render store warm at the top; one thread trains 0.75x as fast as two, `dbfly-bench 'bench.suites=[batch]'`;
+# nineteenth session, measured side by side on one machine: 15.3-16.5 min a job two at a time against 10.8 min alone,
+# 1.32-1.35x). A seed at one thread is another draw than at two (the reduction order: seed 6 of the default 22.7 against
+# 16.0 % overall SR), so a study compares rows run at one thread count where it can. Run:
 #   dbfly-train experiment=learner_levers data.root=outputs/demo/benchmark
 #   dbfly-report report.sweep_dir=<sweep dir> report.studies=[learner_levers]
 #   dbfly-eval compare +a=<sweep>/<full run> +b=<sweep>/<full_random_init run>   (paired, per seed)
