@@ -13,8 +13,8 @@
 # not move, the learner's limit is not the variety of lateral cases but the resolution of what it sees at range.
 # Measured (nineteenth session, reports/benchmarks/issue12_learner.md): 8 seeds (42, 1-7) paired with the default's,
 # overall SR 22.2 +- 2.5 % against 20.8 +- 4.5 %, +1.4 pp [-3.9, +6.7] (sign-flip p 0.61); Test SR 19.2 % against
-# 19.0 %, +0.3 pp; the direction right where the prior is wrong in 21.0 % of those decisions (no rise), flights never
-# within 10 m 52 %: the mechanism did not happen. Not an effect, not adopted.
+# 19.0 %, +0.3 pp; the direction right where the prior is wrong in 20.5 % of those decisions (the default's runs at
+# 42, 6, 7: 17.4 %), flights never within 10 m 53 %: the mechanism did not happen. Not an effect, not adopted.
 defaults:
   - full_decimals1
 train:
