@@ -20,6 +20,8 @@
 # 16 / 20); over 7 seeds overall 25.0 ± 2.8 %, +5.4 pp [-0.6, +11.4] unpaired against the default's six seeds
 # (permutation p 0.044), Test SR 20.0 ± 5.3 %, +1.7 pp: a gain on the unseen splits at the edge of resolution, none
 # on Test; ~2x a job's time, so not the default.
+# Re-read (nineteenth session): with an eighth seed (7: overall 23.3 %) against the default's ten seeds, overall
+# 24.8 +- 2.4 % against 20.7 +- 3.5 %, +4.1 pp [+0.2, +8.0] unpaired (p 0.048), Test +1.3 pp [-3.9, +6.5].
 defaults:
   - full_decimals1
 train:

@@ -94,7 +94,7 @@ def train_variant(cfg: DictConfig, out: Path, logger=None):
                          prefetch_workers=int(t.prefetch_workers), max_target_match_m=cfg.data.max_target_match_m,
                          sampling_seed=sampling_seed(cfg), grounding_block=block,
                          expect_train_episodes=cfg.data.get("expect_train_episodes"),
-                         prior_dropout=t.prior_dropout, mirror=t.get("mirror", 0.0))
+                         prior_dropout=t.prior_dropout, mirror=t.mirror)
     module = DBFlyModule(model, processor, variant, lr=float(t.lr), weight_decay=float(t.weight_decay),
                          warmup_ratio=float(t.warmup_ratio), activation_checkpointing=bool(t.activation_checkpointing),
                          decision_weight=float(t.decision_weight), grounding=grounding,
